@@ -1,0 +1,1 @@
+"""socnav-assist server: the web app, the live sessions, the study, the analysis and the CLI."""

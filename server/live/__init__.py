@@ -1,0 +1,1 @@
+"""Live sessions: the per-participant tick loop, the websockets and the recorder."""

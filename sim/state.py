@@ -1,0 +1,83 @@
+"""Immutable snapshots of the world, one per tick.
+
+Frame and units everywhere in `sim` and `assist`: the hall's floor plane, x east and y north in
+metres, headings in radians counter-clockwise from +x, time in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+DT_S = 1.0 / 60.0
+"""The world's fixed step (60 Hz)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """A differential-drive command: forward speed `v_mps` and turn rate `omega_radps`."""
+
+    v_mps: float = 0.0
+    omega_radps: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """The robot's pose and its actual (limited) velocity."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    v_mps: float
+    omega_radps: float
+    radius_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """A touching pair during this step: the robot with a pedestrian or with an obstacle.
+
+    `kind` is "pedestrian" (then `other_id` is the pedestrian's id) or "obstacle" (then
+    `other_id` is the wall or table id from the layout).
+    """
+
+    kind: Literal["pedestrian", "obstacle"]
+    other_id: str
+
+
+def frozen_array(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+    """A read-only float64 (or `dtype`) copy, for snapshot fields."""
+    out = np.array(a, dtype=dtype, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState:
+    """Everything observable after a step. Arrays are read-only; row i is pedestrian i.
+
+    - `ped_pos_m` (N, 2), `ped_vel_mps` (N, 2), `ped_radius_m` (N,)
+    - `ped_group` (N,) int: the simulator's ground-truth group id, -1 for walking alone. The
+      assistant must not use it (it detects groups itself); tests use it to check the detector.
+    - `ped_ids` (N,) int: stable ids across ticks.
+    - `contacts`: contacts of this step (all touching pairs, not only new ones).
+    - `command`: the command the robot is executing this step, after the timeout.
+    """
+
+    tick: int
+    t_s: float
+    robot: RobotState
+    command: Command
+    ped_ids: np.ndarray
+    ped_pos_m: np.ndarray
+    ped_vel_mps: np.ndarray
+    ped_radius_m: np.ndarray
+    ped_group: np.ndarray
+    contacts: tuple[Contact, ...]
+    goal_reached: bool
+
+    @property
+    def n_pedestrians(self) -> int:
+        return int(self.ped_pos_m.shape[0])
