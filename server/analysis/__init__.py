@@ -1,0 +1,1 @@
+"""Analysis: statistics, tables, figures, exports (pure functions + thin I/O)."""

@@ -1,0 +1,1 @@
+"""The study: protocol, counterbalancing, questionnaires, the trial store."""
