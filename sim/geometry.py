@@ -1,0 +1,179 @@
+"""Static geometry of a layout: a signed distance field (SDF) and exact polygon distances.
+
+`distance_field(layout)` builds (once per layout, cached) a grid of signed distances from the
+floor to the nearest wall or table edge: positive in free space, negative inside an obstacle.
+Lookups are vectorised and bilinear:
+
+    sdf = distance_field(load_layout("hall-a"))
+    d_m = sdf.distance_m(points_xy)            # (K, 2) -> (K,)
+    d_m, grad = sdf.distance_and_gradient(points_xy)   # grad: unit-ish (K, 2), away from obstacles
+
+The grid is exact at its nodes (point-segment distances), so the bilinear error is below a few
+millimetres at the 5 cm default resolution. Points outside the grid are clamped to its border.
+`polygon_signed_distance` and `segments_distance` are the exact helpers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from sim.layout import Layout, Obstacle
+
+CELL_M = 0.05
+"""Default grid resolution of the distance field (metres per cell)."""
+
+MARGIN_M = 1.0
+"""The grid extends this far beyond the layout's walls on every side."""
+
+
+def polygon_edges(vertices: np.ndarray) -> np.ndarray:
+    """Edges of a closed polygon as an (M, 4) array of [x0, y0, x1, y1]."""
+    v = np.asarray(vertices, dtype=np.float64)
+    return np.hstack([v, np.roll(v, -1, axis=0)])
+
+
+def segments_distance(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Unsigned distance (m) from each point (K, 2) to each segment (M, 4): a (K, M) array."""
+    p = np.asarray(points, dtype=np.float64)[:, None, :]
+    a = edges[None, :, 0:2]
+    ab = edges[None, :, 2:4] - a
+    ab2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-18)
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / ab2, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.sqrt(np.sum((p - closest) ** 2, axis=-1))
+
+
+def points_in_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Even-odd point-in-polygon test for (K, 2) points: a (K,) bool array."""
+    p = np.asarray(points, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float64)
+    x, y = p[:, 0:1], p[:, 1:2]
+    x0, y0 = v[None, :, 0], v[None, :, 1]
+    x1, y1 = np.roll(v[:, 0], -1)[None, :], np.roll(v[:, 1], -1)[None, :]
+    crosses = (y0 > y) != (y1 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return np.logical_xor.reduce(crosses & (x < x_at), axis=1)
+
+
+def polygon_signed_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """Exact signed distance (m) from (K, 2) points to one polygon: negative inside."""
+    d = segments_distance(points, polygon_edges(vertices)).min(axis=1)
+    return np.where(points_in_polygon(points, vertices), -d, d)
+
+
+def obstacles_signed_distance(points: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """Exact signed distance (m) from (K, 2) points to each obstacle: (K, len(obstacles))."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not obstacles:
+        return np.full((pts.shape[0], 0), np.inf)
+    return np.stack([polygon_signed_distance(pts, o.vertices()) for o in obstacles], axis=1)
+
+
+def union_signed_distance(points: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """Signed distance (m) to the union of obstacles: min outside, -(deepest) inside.
+
+    Inside overlapping polygons this is the largest depth within any single polygon, a lower
+    bound on the true depth; outside it is exact.
+    """
+    per = obstacles_signed_distance(points, obstacles)
+    if per.shape[1] == 0:
+        return np.full(per.shape[0], np.inf)
+    inside = per < 0
+    depth = np.where(inside, per, 0.0).min(axis=1)
+    return np.where(inside.any(axis=1), depth, per.min(axis=1))
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceField:
+    """Signed distance (m) to the layout's walls and tables sampled on a regular grid.
+
+    `values[iy, ix]` is the distance at (origin_x + ix * cell, origin_y + iy * cell).
+    `grad_x`, `grad_y` are its central-difference gradient (unit length in free space).
+    """
+
+    origin_xy_m: tuple[float, float]
+    cell_m: float
+    values: np.ndarray
+    grad_x: np.ndarray
+    grad_y: np.ndarray
+
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        p = np.asarray(points, dtype=np.float64)
+        ny, nx = self.values.shape
+        gx = np.clip((p[:, 0] - self.origin_xy_m[0]) / self.cell_m, 0.0, nx - 1.000001)
+        gy = np.clip((p[:, 1] - self.origin_xy_m[1]) / self.cell_m, 0.0, ny - 1.000001)
+        ix = gx.astype(np.intp)
+        iy = gy.astype(np.intp)
+        return ix, iy, gx - ix, gy - iy
+
+    @staticmethod
+    def _bilinear(
+        grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, fx: np.ndarray, fy: np.ndarray
+    ) -> np.ndarray:
+        v00 = grid[iy, ix]
+        v10 = grid[iy, ix + 1]
+        v01 = grid[iy + 1, ix]
+        v11 = grid[iy + 1, ix + 1]
+        top = v00 + (v10 - v00) * fx
+        bottom = v01 + (v11 - v01) * fx
+        return top + (bottom - top) * fy
+
+    def distance_m(self, points: np.ndarray) -> np.ndarray:
+        """Bilinear signed distance (m) at (K, 2) points: a (K,) array."""
+        ix, iy, fx, fy = self._cells(points)
+        return self._bilinear(self.values, ix, iy, fx, fy)
+
+    def distance_and_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance (K,) and its gradient (K, 2), pointing away from the nearest obstacle."""
+        ix, iy, fx, fy = self._cells(points)
+        d = self._bilinear(self.values, ix, iy, fx, fy)
+        g = np.empty((d.shape[0], 2))
+        g[:, 0] = self._bilinear(self.grad_x, ix, iy, fx, fy)
+        g[:, 1] = self._bilinear(self.grad_y, ix, iy, fx, fy)
+        return d, g
+
+    def segment_clearance_m(
+        self, a_xy: np.ndarray, b_xy: np.ndarray, step_m: float = 0.05
+    ) -> float:
+        """The smallest signed distance (m) sampled along segment a-b every `step_m`."""
+        a = np.asarray(a_xy, dtype=np.float64)
+        b = np.asarray(b_xy, dtype=np.float64)
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step_m)) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        return float(self.distance_m(a + t * (b - a)).min())
+
+
+def build_distance_field(layout: Layout, cell_m: float = CELL_M) -> DistanceField:
+    """Compute the signed distance grid of `layout` (exact at the grid nodes)."""
+    xs_all = [v[0] for o in layout.obstacles for v in o.polygon] + [0.0, layout.size_m[0]]
+    ys_all = [v[1] for o in layout.obstacles for v in o.polygon] + [0.0, layout.size_m[1]]
+    x0, x1 = min(xs_all) - MARGIN_M, max(xs_all) + MARGIN_M
+    y0, y1 = min(ys_all) - MARGIN_M, max(ys_all) + MARGIN_M
+    nx = int(np.ceil((x1 - x0) / cell_m)) + 1
+    ny = int(np.ceil((y1 - y0) / cell_m)) + 1
+    gx, gy = np.meshgrid(x0 + cell_m * np.arange(nx), y0 + cell_m * np.arange(ny))
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    values = np.empty(pts.shape[0])
+    chunk = 20000  # bound the (K, M) temporaries
+    for s in range(0, pts.shape[0], chunk):
+        values[s : s + chunk] = union_signed_distance(pts[s : s + chunk], layout.obstacles)
+    values = np.minimum(values, 1e3).reshape(ny, nx)
+    grad_y, grad_x = np.gradient(values, cell_m)
+    for arr in (values, grad_x, grad_y):
+        arr.flags.writeable = False
+    return DistanceField((float(x0), float(y0)), cell_m, values, grad_x, grad_y)
+
+
+def distance_field(layout: Layout, cell_m: float = CELL_M) -> DistanceField:
+    """The layout's distance field, built once per layout object (layouts are immutable)."""
+    return _distance_field_cached(layout, cell_m)
+
+
+@cache
+def _distance_field_cached(layout: Layout, cell_m: float) -> DistanceField:
+    return build_distance_field(layout, cell_m)
