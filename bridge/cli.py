@@ -1,0 +1,84 @@
+"""`socnav-bridge` (also `./socnav bridge`): run a force joystick against a socnav server.
+
+    socnav-bridge --server http://127.0.0.1:8000 --token TOKEN --device sim
+    socnav-bridge --server https://study.example --token TOKEN --device falcon --firmware novint.bin
+
+Prints its state once per second (connected, device, loop rate, last setpoint age, force), or
+one JSON object per line with `--json`. Ctrl-C (SIGINT) or SIGTERM stops it; the device is
+always left at zero force.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+ServerOpt = Annotated[str, typer.Option("--server", help="Server URL (http(s):// or ws(s)://).")]
+TokenOpt = Annotated[str, typer.Option("--token", help="The participant's session token.")]
+DeviceOpt = Annotated[
+    str, typer.Option("--device", help="falcon | serial:PORT | hid:VID:PID (hex) | sim")
+]
+FirmwareOpt = Annotated[
+    str | None,
+    typer.Option("--firmware", help="Falcon firmware file (you supply it; never shipped)."),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="One JSON status object per line.")]
+HandOpt = Annotated[
+    str, typer.Option("--hand", help="sim device's hand: follow | still | sine | push:FWD,LAT")
+]
+SendHzOpt = Annotated[float, typer.Option("--send-hz", help="Device state messages per second.")]
+BaudOpt = Annotated[int, typer.Option("--baud", help="Serial device baud rate.")]
+DeadZoneOpt = Annotated[float, typer.Option("--dead-zone", help="Dead zone, fraction of axis.")]
+CentringOpt = Annotated[
+    bool,
+    typer.Option(
+        "--centring-always",
+        help="Apply the centring spring in non-haptic trials too (default: force is zero "
+        "unless a haptic condition runs).",
+    ),
+]
+DurationOpt = Annotated[
+    float, typer.Option("--duration", help="Stop after this many seconds (0: run until Ctrl-C).")
+]
+
+
+def run(
+    server: ServerOpt,
+    token: TokenOpt,
+    device: DeviceOpt = "sim",
+    firmware: FirmwareOpt = None,
+    json_lines: JsonOpt = False,
+    hand: HandOpt = "follow",
+    send_hz: SendHzOpt = 200.0,
+    baud: BaudOpt = 1_000_000,
+    dead_zone: DeadZoneOpt = 0.05,
+    centring_always: CentringOpt = False,
+    duration: DurationOpt = 0.0,
+) -> None:
+    """Connect a force joystick to the server's device channel and render its force at 1 kHz."""
+    from bridge.runner import BridgeRunner, RunnerOptions
+
+    try:
+        opts = RunnerOptions(
+            server=server,
+            token=token,
+            device=device,
+            firmware=firmware,
+            hand=hand,
+            send_hz=send_hz,
+            baud=baud,
+            dead_zone=dead_zone,
+            centring_always=centring_always,
+        )
+        runner = BridgeRunner(opts)
+    except ValueError as exc:
+        typer.echo(f"socnav-bridge: {exc}", err=True)
+        raise typer.Exit(2) from None
+    code = runner.run_forever(duration_s=duration, json_lines=json_lines)
+    raise typer.Exit(code)
+
+
+def main() -> None:
+    """Entry point of the `socnav-bridge` console script."""
+    typer.run(run)

@@ -1,0 +1,168 @@
+"""Wires a device, the force loop and the client together; the status line; safe shutdown."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+from bridge.client import BridgeClient, device_url
+from bridge.devices import open_device
+from bridge.devices.base import Device, DeviceError
+from bridge.forceloop import ForceLoop, SetpointBox
+from bridge.mapping import MappingParams
+from bridge.protocol import DeviceHello
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerOptions:
+    """The command line's options (see `bridge.cli`)."""
+
+    server: str
+    token: str
+    device: str = "sim"
+    firmware: str | None = None
+    hand: str = "follow"
+    send_hz: float = 200.0
+    baud: int = 1_000_000
+    dead_zone: float = 0.05
+    centring_always: bool = False
+    loop_hz: float = 1000.0
+
+
+class BridgeRunner:
+    """One bridge: `start()` the loop, `await serve(stop)` the network, `stop()` (zero force)."""
+
+    def __init__(self, opts: RunnerOptions, device: Device | None = None) -> None:
+        if not 0.0 <= opts.dead_zone < 0.5:
+            raise ValueError("dead_zone: must be in [0, 0.5)")
+        if not 1.0 <= opts.send_hz <= 1000.0:
+            raise ValueError("send_hz: must be in [1, 1000]")
+        self.opts = opts
+        self.box = SetpointBox()
+        self.url = device_url(opts.server, opts.token)
+
+        def view():  # what a server-driven simulated hand sees
+            tick, _, config, _, _, _ = self.box.snapshot()
+            return tick, config
+
+        self.device = device or open_device(
+            opts.device, firmware=opts.firmware, hand=opts.hand, view=view, baud=opts.baud
+        )
+        self.loop = ForceLoop(
+            self.device,
+            self.box,
+            MappingParams(dead_zone=opts.dead_zone),
+            rate_hz=opts.loop_hz,
+            centring_always=opts.centring_always,
+        )
+        self.client = BridgeClient(
+            self.url,
+            self.box,
+            lambda: self.loop.output,
+            DeviceHello(
+                device=self.device.kind,
+                device_name=self.device.name[:120],
+                force_capable=self.device.force_capable,
+                loop_hz=opts.loop_hz,
+            ),
+            send_hz=opts.send_hz,
+        )
+        self._last_iter = 0
+        self._last_t = time.monotonic()
+
+    def start(self) -> None:
+        """Open the device and start the force loop (raises DeviceError)."""
+        self.device.open()
+        self.loop.start()
+
+    def stop(self) -> None:
+        """Stop the loop: the device is commanded zero force and closed."""
+        self.loop.stop()
+        if self.loop.alive:  # the thread did not finish: zero it from here
+            self.loop.safe_stop_device()
+
+    def status(self) -> dict:
+        """The status line's fields (loop rate over the time since the previous call)."""
+        now = time.monotonic()
+        iters = self.loop.iterations
+        rate = (iters - self._last_iter) / max(1e-6, now - self._last_t)
+        self._last_iter, self._last_t = iters, now
+        out = self.loop.output
+        tick, *_ = self.box.snapshot()
+        age = (time.time() - tick.sent_s) * 1000.0 if tick is not None else None
+        return {
+            "t_s": round(time.time(), 3),
+            "connected": self.client.stats.connected,
+            "device": self.device.name or self.device.kind,
+            "device_status": out.handle.status,
+            "loop_hz": round(rate, 1),
+            "setpoint_age_ms": None if age is None else round(age, 2),
+            "haptic_enabled": bool(tick and tick.haptic_enabled),
+            "trial": tick.trial if tick else None,
+            "fx_n": round(out.fx_n, 3),
+            "fy_n": round(out.fy_n, 3),
+            "v_mps": round(out.v_mps, 3),
+            "omega_radps": round(out.omega_radps, 3),
+            "grip_presses": out.grip_presses,
+            "ticks": self.client.stats.ticks,
+            "reconnects": max(0, self.client.stats.connects - 1),
+            "last_error": self.client.stats.last_error or None,
+        }
+
+    async def serve(self, stop: asyncio.Event, json_lines: bool | None = None) -> None:
+        """Run the client (and the status printer unless json_lines is None) until `stop`."""
+        tasks = [asyncio.create_task(self.client.run(stop))]
+        if json_lines is not None:
+            tasks.append(asyncio.create_task(self._print_status(stop, json_lines)))
+        await asyncio.gather(*tasks)
+
+    async def _print_status(self, stop: asyncio.Event, json_lines: bool) -> None:
+        while not stop.is_set():
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), timeout=1.0)
+            s = self.status()
+            if json_lines:
+                line = json.dumps(s)
+            else:
+                age = "-" if s["setpoint_age_ms"] is None else f"{s['setpoint_age_ms']:.1f} ms"
+                line = (
+                    f"{'connected' if s['connected'] else 'offline  '} {s['device']} "
+                    f"[{s['device_status']}] loop {s['loop_hz']:.0f} Hz  setpoint age {age}  "
+                    f"force ({s['fx_n']:+.2f}, {s['fy_n']:+.2f}) N  "
+                    f"haptic {'on' if s['haptic_enabled'] else 'off'}"
+                )
+                if s["last_error"] and not s["connected"]:
+                    line += f"  ({s['last_error']})"
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+    def run_forever(self, duration_s: float = 0.0, json_lines: bool = False) -> int:
+        """The command line's main: returns the exit code; force is zero on every exit path."""
+        try:
+            self.start()
+        except DeviceError as exc:
+            sys.stderr.write(f"socnav-bridge: device: {exc}\n")
+            self.stop()
+            return 3
+
+        async def main() -> None:
+            stop = asyncio.Event()
+            loop = asyncio.get_running_loop()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, stop.set)
+            if duration_s > 0:
+                loop.call_later(duration_s, stop.set)
+            await self.serve(stop, json_lines)
+
+        try:
+            asyncio.run(main())
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+        return 0
