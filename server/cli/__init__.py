@@ -10,6 +10,7 @@ from server.cli import (  # noqa: F401  (imported for their registrations)
     render_cmd,
     serve_cmd,
     sim_cmd,
+    study_cmd,
 )
 from server.cli.app import app
 

@@ -1,0 +1,89 @@
+"""The append-only audit log: every experimenter action and export, hash-chained.
+
+Entry n stores prev_hash = hash of entry n-1 (64 zeros for the first) and
+hash = sha256(prev_hash + canonical JSON of (seq, at, actor, action, target, detail)), so an
+edited or deleted entry breaks the chain (`verify_chain`). The database refuses UPDATE and
+DELETE on the table (triggers in the first migration).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import select, text
+from sqlalchemy.orm import Session
+
+from server.db.models import AuditLog, utcnow
+
+GENESIS = "0" * 64
+_PG_LOCK_KEY = 0x50C7A0D1
+
+
+def _iso(at: datetime) -> str:
+    at = at.replace(tzinfo=UTC) if at.tzinfo is None else at.astimezone(UTC)
+    return at.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def entry_hash(
+    prev_hash: str,
+    seq: int,
+    at: datetime,
+    actor: str,
+    action: str,
+    target: str | None,
+    detail: dict[str, Any],
+) -> str:
+    """The chained hash of one entry."""
+    body = json.dumps(
+        [seq, _iso(at), actor, action, target, detail],
+        sort_keys=True,
+        separators=(",", ":"),
+        default=str,
+    )
+    return hashlib.sha256((prev_hash + body).encode()).hexdigest()
+
+
+def append(
+    session: Session,
+    actor: str,
+    action: str,
+    target: str | None = None,
+    detail: dict[str, Any] | None = None,
+) -> AuditLog:
+    """Add an entry in the caller's transaction (committed with the action it records)."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+    last = session.scalars(select(AuditLog).order_by(AuditLog.seq.desc()).limit(1)).first()
+    seq = 1 if last is None else last.seq + 1
+    prev = GENESIS if last is None else last.hash
+    at = utcnow()
+    detail = json.loads(json.dumps(detail or {}, default=str))
+    entry = AuditLog(
+        seq=seq,
+        at=at,
+        actor=actor,
+        action=action,
+        target=target,
+        detail=detail,
+        prev_hash=prev,
+        hash=entry_hash(prev, seq, at, actor, action, target, detail),
+    )
+    session.add(entry)
+    session.flush()
+    return entry
+
+
+def verify_chain(session: Session) -> tuple[bool, int | None]:
+    """(True, None) when every entry links to the one before, else (False, first bad seq)."""
+    prev = GENESIS
+    expect = 1
+    for e in session.scalars(select(AuditLog).order_by(AuditLog.seq)):
+        if e.seq != expect or e.prev_hash != prev:
+            return False, e.seq
+        if e.hash != entry_hash(prev, e.seq, e.at, e.actor, e.action, e.target, e.detail):
+            return False, e.seq
+        prev, expect = e.hash, e.seq + 1
+    return True, None

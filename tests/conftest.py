@@ -1,0 +1,114 @@
+"""Shared fixtures: migrated databases on SQLite (temp file) and PostgreSQL.
+
+PostgreSQL: a uniquely named database is created on the server at SOCNAV_TEST_PG_URL
+(default postgresql+psycopg://postgres@127.0.0.1:5432/test) for each test session and dropped
+after it, so parallel runs never collide. Tests using `db_url` run on both backends; the
+PostgreSQL half is marked `postgres` and skipped when the server is unreachable.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Iterator
+
+import pytest
+
+PG_ADMIN_URL = os.environ.get(
+    "SOCNAV_TEST_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+)
+
+
+def _pg_conninfo(url: str, dbname: str | None = None) -> str:
+    from sqlalchemy.engine import make_url
+
+    u = make_url(url)
+    if dbname:
+        u = u.set(database=dbname)
+    return u.set(drivername="postgresql").render_as_string(hide_password=False)
+
+
+class PgDatabases:
+    """Creates and finally drops uniquely named PostgreSQL databases."""
+
+    def __init__(self, admin_url: str) -> None:
+        self.admin_url = admin_url
+        self.created: list[str] = []
+        self.error: str | None = None
+        try:
+            import psycopg
+
+            with psycopg.connect(_pg_conninfo(admin_url), connect_timeout=3) as c:
+                c.execute("SELECT 1")
+        except Exception as e:  # unreachable server: the postgres tests skip
+            self.error = f"PostgreSQL not reachable at {admin_url}: {e}"
+
+    def create(self) -> str:
+        import psycopg
+
+        if self.error:
+            pytest.skip(self.error)
+        name = f"socnav_test_{os.getpid()}_{secrets.token_hex(4)}"
+        with psycopg.connect(_pg_conninfo(self.admin_url), autocommit=True) as c:
+            c.execute(f'CREATE DATABASE "{name}"')
+        self.created.append(name)
+        from sqlalchemy.engine import make_url
+
+        return make_url(self.admin_url).set(database=name).render_as_string(hide_password=False)
+
+    def drop_all(self) -> None:
+        import psycopg
+
+        if self.error or not self.created:
+            return
+        with psycopg.connect(_pg_conninfo(self.admin_url), autocommit=True) as c:
+            for name in self.created:
+                c.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        self.created.clear()
+
+
+@pytest.fixture(scope="session")
+def pg_databases() -> Iterator[PgDatabases]:
+    dbs = PgDatabases(PG_ADMIN_URL)
+    yield dbs
+    dbs.drop_all()
+
+
+@pytest.fixture
+def empty_db_url(request, tmp_path, pg_databases) -> str:
+    """A URL of an empty database (no tables); parametrize with backend via `backend`."""
+    backend = getattr(request, "param", "sqlite")
+    if backend == "sqlite":
+        return f"sqlite:///{tmp_path / 'empty.db'}"
+    return pg_databases.create()
+
+
+@pytest.fixture(
+    scope="session", params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)]
+)
+def db_url(request, tmp_path_factory, pg_databases) -> str:
+    """A migrated database shared by the session's tests (they use unique names)."""
+    from server.db.engine import upgrade
+
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path_factory.mktemp('db') / 'socnav.db'}"
+    else:
+        url = pg_databases.create()
+    upgrade(url)
+    return url
+
+
+@pytest.fixture(scope="session")
+def engine(db_url):
+    from server.db.engine import make_engine
+
+    eng = make_engine(db_url)
+    yield eng
+    eng.dispose()
+
+
+@pytest.fixture(scope="session")
+def sessions(engine):
+    from server.db.engine import make_sessionmaker
+
+    return make_sessionmaker(engine)
