@@ -1,0 +1,61 @@
+"""Colours (BGR uint8) shared by the camera and the map view, so a person looks the same in both.
+
+Walking alone, pedestrian i gets a hue from the golden-angle sequence of its id; members of a
+ground-truth group share their group's hue and differ in lightness, so a group reads as a
+colour family. Group hues come from a different offset of the same sequence.
+"""
+
+from __future__ import annotations
+
+import colorsys
+from functools import cache
+
+import numpy as np
+
+_GOLDEN = 0.61803398875
+
+SKIN_BGR = ((150, 180, 225), (110, 150, 200), (80, 115, 165), (60, 85, 125), (125, 165, 215))
+HAIR_BGR = ((30, 30, 35), (40, 60, 90), (25, 35, 60), (120, 160, 190), (70, 70, 75))
+TROUSERS_BGR = ((70, 50, 40), (45, 45, 45), (110, 90, 70), (60, 70, 90), (100, 100, 105))
+
+
+def _hsv_bgr(h: float, s: float, v: float) -> tuple[int, int, int]:
+    r, g, b = colorsys.hsv_to_rgb(h % 1.0, s, v)
+    return int(b * 255), int(g * 255), int(r * 255)
+
+
+@cache
+def shirt_bgr(ped_id: int, group_id: int, rank_in_group: int = 0) -> tuple[int, int, int]:
+    """The shirt colour of a pedestrian (BGR)."""
+    if group_id < 0:
+        return _hsv_bgr(ped_id * _GOLDEN, 0.55 + 0.3 * ((ped_id * 7) % 3) / 2, 0.85)
+    v = (0.95, 0.7, 0.82, 0.6)[rank_in_group % 4]
+    return _hsv_bgr(0.13 + group_id * _GOLDEN * 1.5, 0.85, v)
+
+
+@cache
+def group_bgr(group_id: int) -> tuple[int, int, int]:
+    """The colour of a group's floor ring and map outline (BGR)."""
+    return _hsv_bgr(0.13 + group_id * _GOLDEN * 1.5, 0.75, 0.7)
+
+
+def pedestrian_colours(
+    ids: np.ndarray, groups: np.ndarray
+) -> list[dict[str, tuple[int, int, int]]]:
+    """Per pedestrian: {"shirt", "trousers", "skin", "hair"} BGR tuples."""
+    members: dict[int, list[int]] = {}
+    for pid, gid in zip(ids.tolist(), groups.tolist(), strict=True):
+        members.setdefault(gid, []).append(pid)
+    rank = {gid: {pid: i for i, pid in enumerate(sorted(m))} for gid, m in members.items()}
+    out = []
+    for pid, gid in zip(ids.tolist(), groups.tolist(), strict=True):
+        r = rank[gid][pid]
+        out.append(
+            {
+                "shirt": shirt_bgr(pid, gid, r),
+                "trousers": TROUSERS_BGR[(pid * 3) % len(TROUSERS_BGR)],
+                "skin": SKIN_BGR[(pid * 5 + 1) % len(SKIN_BGR)],
+                "hair": HAIR_BGR[(pid * 2 + 3) % len(HAIR_BGR)],
+            }
+        )
+    return out

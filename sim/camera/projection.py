@@ -1,0 +1,154 @@
+"""Pinhole projection from the hall's floor frame to image pixels, with near-plane clipping.
+
+World frame: x east, y north, z up (m), the floor at z = 0. Camera frame: x right, y down,
+z forward along the optical axis (m). Pixels: u to the right, v down, integer values at pixel
+centres (OpenCV's convention), the principal point at ((W - 1) / 2, (H - 1) / 2).
+
+Everything here is vectorised over points; polygons are clipped against the near plane
+(z_cam >= near_m) before projection so that geometry beside or behind the camera never wraps
+around through infinity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.camera.params import CameraParams
+from sim.state import RobotState
+
+
+@dataclass(frozen=True, slots=True)
+class CameraView:
+    """The camera at one robot pose: `rot` (3, 3) maps world offsets to camera axes (rows are
+    the camera's right, down and forward unit vectors in world coordinates); `eye_m` (3,) is
+    the optical centre in the world."""
+
+    params: CameraParams
+    rot: np.ndarray
+    eye_m: np.ndarray
+
+    @classmethod
+    def from_pose(
+        cls, params: CameraParams, x_m: float, y_m: float, theta_rad: float
+    ) -> CameraView:
+        """The camera of a robot at (x_m, y_m) heading theta_rad."""
+        c, s = math.cos(theta_rad), math.sin(theta_rad)
+        p = math.radians(params.pitch_down_deg)
+        fwd = np.array([c, s, 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        right = np.array([s, -c, 0.0])
+        z_c = math.cos(p) * fwd - math.sin(p) * up
+        y_c = -math.sin(p) * fwd - math.cos(p) * up
+        rot = np.stack([right, y_c, z_c])
+        eye = np.array(
+            [x_m + params.forward_offset_m * c, y_m + params.forward_offset_m * s, params.height_m]
+        )
+        return cls(params, rot, eye)
+
+    @classmethod
+    def from_robot(cls, params: CameraParams, robot: RobotState) -> CameraView:
+        """The camera of the robot in a world snapshot."""
+        return cls.from_pose(params, robot.x_m, robot.y_m, robot.theta_rad)
+
+    def to_camera(self, pts_m: np.ndarray) -> np.ndarray:
+        """World points (N, 3) -> camera coordinates (N, 3)."""
+        return (np.asarray(pts_m, dtype=np.float64) - self.eye_m) @ self.rot.T
+
+    def floor_to_camera(self, xy_m: np.ndarray, z_m: float = 0.0) -> np.ndarray:
+        """Floor-plane points (N, 2) at height z_m -> camera coordinates (N, 3)."""
+        xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+        d = np.empty((xy.shape[0], 3))
+        d[:, 0:2] = xy - self.eye_m[0:2]
+        d[:, 2] = z_m - self.eye_m[2]
+        return d @ self.rot.T
+
+    def project(self, cam: np.ndarray) -> np.ndarray:
+        """Camera points (N, 3) with z > 0 -> pixel coordinates (N, 2) as floats."""
+        p = self.params
+        cam = np.asarray(cam, dtype=np.float64).reshape(-1, 3)
+        inv_z = 1.0 / cam[:, 2]
+        return np.stack(
+            [p.cx_px + p.focal_px * cam[:, 0] * inv_z, p.cy_px + p.focal_px * cam[:, 1] * inv_z],
+            axis=1,
+        )
+
+    def project_world(self, pts_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World points (N, 3) -> (pixels (N, 2), in_front (N,) bool: beyond the near plane).
+
+        Pixels of points not in front are meaningless (set to NaN)."""
+        cam = self.to_camera(pts_m)
+        front = cam[:, 2] >= self.params.near_m
+        uv = np.full((cam.shape[0], 2), np.nan)
+        if front.any():
+            uv[front] = self.project(cam[front])
+        return uv, front
+
+
+def clip_polygon_near(cam: np.ndarray, near_m: float) -> np.ndarray:
+    """Clip a polygon (M, 3) in camera coordinates to z >= near_m (Sutherland-Hodgman against
+    one plane; any simple polygon, convex or not). Returns (K, 3), K = 0 when fully behind."""
+    z = cam[:, 2]
+    inside = z >= near_m
+    if inside.all():
+        return cam
+    if not inside.any():
+        return cam[:0]
+    out: list[np.ndarray] = []
+    m = cam.shape[0]
+    for i in range(m):
+        a, b = cam[i], cam[(i + 1) % m]
+        ia, ib = inside[i], inside[(i + 1) % m]
+        if ia:
+            out.append(a)
+        if ia != ib:
+            t = (near_m - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out)
+
+
+def clip_segments_near(
+    a: np.ndarray, b: np.ndarray, near_m: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip segments a[i] -> b[i] (N, 3 camera coordinates) to z >= near_m.
+
+    Returns (a', b', keep): clipped endpoints and which segments have a visible part."""
+    za, zb = a[:, 2], b[:, 2]
+    keep = (za >= near_m) | (zb >= near_m)
+    a2, b2 = a.copy(), b.copy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (near_m - za) / (zb - za)
+    fa = keep & (za < near_m)
+    fb = keep & (zb < near_m)
+    a2[fa] = a[fa] + t[fa, None] * (b[fa] - a[fa])
+    b2[fb] = a[fb] + t[fb, None] * (b[fb] - a[fb])
+    return a2, b2, keep
+
+
+def clip_polyline_near(cam: np.ndarray, near_m: float) -> list[np.ndarray]:
+    """Split a polyline (K, 3 camera coordinates) into its pieces with z >= near_m."""
+    if cam.shape[0] < 2:
+        return [cam] if cam.shape[0] == 1 and cam[0, 2] >= near_m else []
+    inside = cam[:, 2] >= near_m
+    if inside.all():
+        return [cam]
+    pieces: list[np.ndarray] = []
+    cur: list[np.ndarray] = []
+    for i in range(cam.shape[0] - 1):
+        a, b = cam[i], cam[i + 1]
+        ia, ib = inside[i], inside[i + 1]
+        if ia:
+            cur.append(a)
+        if ia != ib:
+            t = (near_m - a[2]) / (b[2] - a[2])
+            cur.append(a + t * (b - a))
+            if ia:
+                pieces.append(np.array(cur))
+                cur = []
+    if inside[-1]:
+        cur.append(cam[-1])
+    if len(cur) >= 2:
+        pieces.append(np.array(cur))
+    return pieces
