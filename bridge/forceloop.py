@@ -329,10 +329,11 @@ class ForceLoop:
         """Zero force and close the device (best effort; never raises)."""
         self.output = LoopOutput(handle=self._handle, t_mono=self._clock())
         self.zero_since_mono = self.zero_since_mono or self._clock()
-        with contextlib.suppress(Exception):
+        # BaseException too: a second Ctrl-C during shutdown must not skip the close.
+        with contextlib.suppress(BaseException):
             if self._device_ok:
                 self.device.exchange(0.0, 0.0)
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(BaseException):
             self.device.close()
 
     def start(self) -> None:

@@ -1,0 +1,148 @@
+"""The device-channel client against a real websocket peer: exchange, reconnect, crash cut."""
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from bridge.client import Backoff, BridgeClient, device_url
+from bridge.devices.sim import Hand, SimDevice
+from bridge.forceloop import ForceLoop, SetpointBox
+from bridge.protocol import DeviceHello
+from bridge.testpeer import PeerState, serve_peer
+
+HELLO = DeviceHello(device="sim", force_capable=True, loop_hz=1000.0)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_device_url() -> None:
+    assert device_url("http://h:8000", "a b") == "ws://h:8000/ws/device/a%20b"
+    assert device_url("https://h/app/", "t") == "wss://h/app/ws/device/t"
+    assert device_url("127.0.0.1:9", "t") == "ws://127.0.0.1:9/ws/device/t"
+    with pytest.raises(ValueError, match="server"):
+        device_url("ftp://h", "t")
+
+
+def test_backoff_doubles_with_jitter_and_caps() -> None:
+    b = Backoff(0.1, 1.0)
+    delays = [b.next_delay() for _ in range(8)]
+    assert 0.08 <= delays[0] <= 0.12
+    assert 0.16 <= delays[1] <= 0.24
+    assert all(d <= 1.2 for d in delays)
+    assert delays[-1] >= 0.8
+    b.reset()
+    assert b.next_delay() <= 0.12
+
+
+async def _wait_for(cond, timeout_s: float) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        await asyncio.sleep(0.005)
+    return cond()
+
+
+def test_exchange_and_reconnect_with_a_real_peer() -> None:
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    box = SetpointBox()
+    dev = SimDevice(Hand("push:0.5,0.3"))
+    dev.open()
+    loop = ForceLoop(dev, box)
+    loop.start()
+    client = BridgeClient(
+        device_url(url, "tok"),
+        box,
+        lambda: loop.output,
+        HELLO,
+        send_hz=100,
+        backoff=Backoff(0.05, 0.2),
+    )
+
+    async def scenario() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(client.run(stop))
+        await asyncio.sleep(0.3)  # the client retries while no server listens
+        assert client.stats.connects == 0 and client.stats.last_error
+        peer, peer_stop = PeerState(), asyncio.Event()
+        server = asyncio.create_task(serve_peer("127.0.0.1", port, peer, peer_stop))
+        assert await _wait_for(lambda: client.stats.ticks > 20 and peer.states > 20, 3.0)
+        assert peer.hellos == 1
+        st = peer.last_state
+        assert st is not None and st.v_mps > 0.1 and st.omega_radps > 0.1
+        assert st.axes[0] > 0.3 and st.ack_seq > 0
+        assert await _wait_for(lambda: abs(loop.output.fx_n) > 0.05, 1.0)
+        # The server goes away: force is cut at once, the client keeps retrying.
+        peer_stop.set()
+        await server
+        assert await _wait_for(lambda: not client.stats.connected, 1.0)
+        t_lost = time.monotonic()
+        assert await _wait_for(lambda: loop.output.fx_n == 0.0 and loop.output.fy_n == 0.0, 0.05)
+        assert time.monotonic() - t_lost < 0.05
+        # It comes back: the client reconnects by itself.
+        peer2, peer2_stop = PeerState(), asyncio.Event()
+        server = asyncio.create_task(serve_peer("127.0.0.1", port, peer2, peer2_stop))
+        assert await _wait_for(lambda: peer2.states > 5 and client.stats.connects == 2, 3.0)
+        assert await _wait_for(lambda: abs(loop.output.fx_n) > 0.05, 1.0)
+        stop.set()
+        await task
+        peer2_stop.set()
+        await server
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        loop.stop()
+    assert dev.force_n == (0.0, 0.0)
+
+
+def test_crash_of_the_server_process_cuts_force_within_the_watchdog() -> None:
+    peer = subprocess.Popen(
+        [sys.executable, "-m", "bridge.testpeer", "--port", "0"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        port = int(peer.stdout.readline().split()[1])
+        box = SetpointBox()
+        dev = SimDevice(Hand("still"))
+        dev.open()
+        loop = ForceLoop(dev, box)
+        loop.start()
+        client = BridgeClient(
+            device_url(f"http://127.0.0.1:{port}", "t"), box, lambda: loop.output, HELLO
+        )
+
+        async def scenario() -> float:
+            stop = asyncio.Event()
+            task = asyncio.create_task(client.run(stop))
+            assert await _wait_for(lambda: abs(loop.output.fx_n) > 0.3, 3.0)
+            t_kill = time.monotonic()
+            os.kill(peer.pid, signal.SIGKILL)
+            assert await _wait_for(lambda: loop.zero_since_mono is not None, 1.0)
+            zero_after = loop.zero_since_mono - t_kill
+            await asyncio.sleep(0.05)
+            assert loop.output.fx_n == 0.0 and dev.force_n == (0.0, 0.0)
+            stop.set()
+            await task
+            return zero_after
+
+        try:
+            zero_after = asyncio.run(scenario())
+        finally:
+            loop.stop()
+        assert zero_after < 0.25
+    finally:
+        peer.kill()
+        peer.wait()

@@ -1,0 +1,252 @@
+"""The force loop: haptic gating, watchdog ramp, transport cut, smoothing, safe exit."""
+
+import math
+import threading
+import time
+
+import pytest
+
+from bridge.devices.base import HandleState
+from bridge.devices.sim import Hand, SimDevice
+from bridge.forceloop import (
+    ENABLE_RAMP_S,
+    WATCHDOG_RAMP_S,
+    WATCHDOG_S,
+    ForceLoop,
+    SetpointBox,
+    watchdog_gain,
+)
+from bridge.protocol import DEFAULT_CONFIG, ServerTick
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def tick(seq: int, v: float = 0.6, w: float = 0.4, haptic: bool = True) -> ServerTick:
+    return ServerTick(
+        seq=seq,
+        sent_s=time.time(),
+        vopt_v_mps=v,
+        vopt_omega_radps=w,
+        fx_n=0.0,
+        fy_n=0.0,
+        haptic_enabled=haptic,
+        trial="running",
+    )
+
+
+def make(hand: str = "still") -> tuple[ForceLoop, SetpointBox, SimDevice, Clock]:
+    clock = Clock()
+    dev = SimDevice(Hand(hand), clock=clock)
+    dev.open()
+    box = SetpointBox()
+    box.set_config(DEFAULT_CONFIG)
+    loop = ForceLoop(dev, box, clock=clock)
+    return loop, box, dev, clock
+
+
+def run_for(loop: ForceLoop, clock: Clock, seconds: float, box=None, feed=None) -> None:
+    n = round(seconds * 1000)
+    for i in range(n):
+        clock.t += 0.001
+        if feed is not None and i % 17 == 0:
+            feed(clock.t)
+        loop.step(clock.t)
+
+
+def test_watchdog_gain_shape() -> None:
+    assert watchdog_gain(0.0) == 1.0
+    assert watchdog_gain(WATCHDOG_S) == 1.0
+    assert 0.0 < watchdog_gain(WATCHDOG_S + WATCHDOG_RAMP_S / 2) < 1.0
+    assert watchdog_gain(WATCHDOG_S + WATCHDOG_RAMP_S) == 0.0
+    assert watchdog_gain(10.0) == 0.0
+    assert WATCHDOG_S + WATCHDOG_RAMP_S <= 0.25
+
+
+def test_force_is_zero_until_a_haptic_condition_runs() -> None:
+    loop, box, dev, clock = make()
+    run_for(loop, clock, 0.2)  # no server at all
+    assert (loop.output.fx_n, loop.output.fy_n) == (0.0, 0.0)
+    seq = iter(range(1, 10**6))
+    run_for(loop, clock, 0.3, feed=lambda t: box.set_tick(tick(next(seq), haptic=False), t))
+    assert (loop.output.fx_n, loop.output.fy_n) == (0.0, 0.0)
+    assert dev.force_n == (0.0, 0.0)
+    run_for(loop, clock, 0.3, feed=lambda t: box.set_tick(tick(next(seq), haptic=True), t))
+    # Handle at rest, v_opt forward-left: force pushes forward and left.
+    assert loop.output.fx_n > 0.5 and loop.output.fy_n > 0.2
+    assert math.hypot(loop.output.fx_n, loop.output.fy_n) <= DEFAULT_CONFIG.force_max_n + 1e-9
+    # Haptics off again: cut at once.
+    box.set_tick(tick(next(seq), haptic=False), clock.t)
+    clock.t += 0.001
+    loop.step(clock.t)
+    assert (loop.output.fx_n, loop.output.fy_n) == (0.0, 0.0)
+
+
+def test_force_fades_in_and_follows_the_hand() -> None:
+    loop, box, _dev, clock = make("push:0.9,0")  # the hand pushes forward harder than v_opt
+    box.set_tick(tick(1, v=0.3, w=0.0), clock.t)
+    clock.t += 0.001
+    first = loop.step(clock.t)
+    assert abs(first.fx_n) < 0.1  # ramp starts at ~0
+    seq = iter(range(2, 10**6))
+    run_for(
+        loop, clock, ENABLE_RAMP_S + 0.4, feed=lambda t: box.set_tick(tick(next(seq), 0.3, 0.0), t)
+    )
+    out = loop.output
+    # The operator commands more than v_opt: the force pulls back (towards v_opt).
+    assert out.v_mps > 0.3
+    assert out.fx_n < -0.3
+    assert out.fx_n == pytest.approx(
+        max(
+            -DEFAULT_CONFIG.force_max_n,
+            DEFAULT_CONFIG.kp_v_n_per_mps * (0.3 - out.v_mps) - 0.5 * out.handle.axes[0],
+        ),
+        abs=0.15,
+    )
+
+
+def test_watchdog_ramps_to_zero_without_ticks() -> None:
+    loop, box, dev, clock = make()
+    seq = iter(range(1, 10**6))
+    run_for(loop, clock, 0.3, feed=lambda t: box.set_tick(tick(next(seq)), t))
+    last_tick_t = clock.t - ((300 - 1) % 17) * 0.001 - 0.001
+    assert loop.output.fx_n > 0.5
+    # The server goes silent but the connection stays up.
+    zero_at = None
+    while clock.t < last_tick_t + 0.5:
+        clock.t += 0.001
+        out = loop.step(clock.t)
+        if clock.t - last_tick_t < WATCHDOG_S - 0.002:
+            assert out.gain == 1.0
+        if out.fx_n == 0.0 and out.fy_n == 0.0 and zero_at is None:
+            zero_at = clock.t
+    assert zero_at is not None
+    assert WATCHDOG_S <= zero_at - last_tick_t <= WATCHDOG_S + WATCHDOG_RAMP_S + 0.002
+    assert dev.force_n == (0.0, 0.0)
+
+
+def test_transport_error_cuts_at_once_and_reconnect_fades_in() -> None:
+    loop, box, dev, clock = make()
+    seq = iter(range(1, 10**6))
+    run_for(loop, clock, 0.3, feed=lambda t: box.set_tick(tick(next(seq)), t))
+    assert loop.output.fx_n > 0.5
+    box.transport_lost()
+    clock.t += 0.001
+    out = loop.step(clock.t)
+    assert (out.fx_n, out.fy_n) == (0.0, 0.0)
+    assert dev.force_n == (0.0, 0.0)
+    # Reconnected: the force ramps in again rather than jumping.
+    box.set_tick(tick(next(seq)), clock.t)
+    clock.t += 0.001
+    assert abs(loop.step(clock.t).fx_n) < 0.2
+
+
+def test_setpoint_steps_are_smoothed() -> None:
+    loop, box, _dev, clock = make()
+    seq = iter(range(1, 10**6))
+    run_for(loop, clock, 0.4, feed=lambda t: box.set_tick(tick(next(seq), 0.2, 0.0), t))
+    before = loop.output.fx_n
+    box.set_tick(tick(next(seq), 1.0, 0.0), clock.t)  # a step in v_opt
+    clock.t += 0.001
+    after_1ms = loop.step(clock.t).fx_n
+    run_for(loop, clock, 0.15, feed=lambda t: box.set_tick(tick(next(seq), 1.0, 0.0), t))
+    settled = loop.output.fx_n
+    assert settled > before + 1.0
+    assert after_1ms - before < 0.1 * (settled - before)
+
+
+def test_unplugged_device_gives_fault_zero_command_and_recovers() -> None:
+    loop, box, dev, clock = make("push:0.6,0")
+    seq = iter(range(1, 10**6))
+    run_for(loop, clock, 0.3, feed=lambda t: box.set_tick(tick(next(seq)), t))
+    assert loop.output.v_mps > 0.3
+    dev.fail_after = dev.exchanges  # unplug now
+    run_for(loop, clock, 0.2, feed=lambda t: box.set_tick(tick(next(seq)), t))
+    out = loop.output
+    assert out.handle.status == "fault"
+    assert (out.v_mps, out.omega_radps, out.fx_n, out.fy_n) == (0.0, 0.0, 0.0, 0.0)
+    assert dev.force_n == (0.0, 0.0)
+    dev.fail_after = None  # plugged back in: reopened within about a second
+    run_for(loop, clock, 1.5, feed=lambda t: box.set_tick(tick(next(seq)), t))
+    assert loop.output.handle.status == "ok"
+    assert loop.output.v_mps > 0.3
+
+
+def test_grip_presses_are_counted_once_per_press() -> None:
+    loop, _box, dev, clock = make()
+    hand = dev.hand
+    for k in range(3):
+        hand.press(clock.t - dev._t0 + 0.001, 0.05)
+        run_for(loop, clock, 0.2)
+        assert loop.output.grip_presses == k + 1
+
+
+class ExplodingDevice(SimDevice):
+    def exchange(self, fx_n: float, fy_n: float) -> HandleState:
+        self.commands.append((fx_n, fy_n))
+        if len(self.commands) > 300:
+            raise KeyboardInterrupt  # e.g. a signal landing in the loop thread
+        return super().exchange(fx_n, fy_n)
+
+
+def test_thread_exit_on_any_error_leaves_zero_force() -> None:
+    dev = ExplodingDevice(Hand("still"))
+    dev.commands = []
+    dev.open()
+    box = SetpointBox()
+    box.set_config(DEFAULT_CONFIG)
+    loop = ForceLoop(dev, box)
+    stop = threading.Event()
+
+    def feed() -> None:
+        s = 0
+        while not stop.is_set():
+            s += 1
+            box.set_tick(tick(s))
+            time.sleep(1 / 60)
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    raised = []
+
+    def target() -> None:
+        try:
+            loop.run()
+        except KeyboardInterrupt:
+            raised.append(True)
+
+    t = threading.Thread(target=target, daemon=True)
+    t.start()
+    t.join(5.0)
+    stop.set()
+    assert not t.is_alive()
+    assert raised
+    assert any(abs(fx) > 0.1 for fx, _ in dev.commands[:300])
+    assert dev.force_n == (0.0, 0.0)
+    assert not dev._open
+
+
+def test_stop_commands_zero_and_closes() -> None:
+    dev = SimDevice(Hand("still"))
+    dev.open()
+    box = SetpointBox()
+    box.set_config(DEFAULT_CONFIG)
+    loop = ForceLoop(dev, box)
+    loop.start()
+    s = 0
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        s += 1
+        box.set_tick(tick(s))
+        time.sleep(1 / 60)
+    assert abs(loop.output.fx_n) > 0.1
+    loop.stop()
+    assert not loop.alive
+    assert dev.force_n == (0.0, 0.0)
+    assert not dev._open
+    assert 300 <= loop.iterations <= 1000 * 0.5
