@@ -1,0 +1,140 @@
+"""The world facade: `reset(layout, scenario, seed)` and `step(command)` at a fixed dt.
+
+    world = World()
+    state = world.reset("hall-a", "crossing", seed=7)
+    while not state.goal_reached:
+        state = world.step(Command(0.8, 0.0))      # or step(None): no new command this tick
+
+One step: the command (held until it is `command_timeout_s` old, then zero) is clamped to the
+Freight's velocity limits and rate-limited by its acceleration limits; pedestrians choose their
+velocities by social force (the robot is one of the agents they avoid); pymunk moves every body
+and resolves contacts with walls, tables and each other; a read-only WorldState comes back.
+The same layout, scenario, seed and command sequence give bit-identical states.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.geometry import distance_field
+from sim.layout import Layout, load_layout
+from sim.pedestrians import Crowd, CrowdSpec, SocialForceParams
+from sim.physics import Physics
+from sim.robot import FREIGHT, RobotLimits, limit_command, unicycle_step
+from sim.scenario import Scenario, load_scenario, spawn
+from sim.state import DT_S, Command, Contact, RobotState, WorldState, frozen_array
+
+_ZERO = Command(0.0, 0.0)
+
+
+class World:
+    """One simulated trial. Not thread-safe; create one per session."""
+
+    def __init__(self, limits: RobotLimits = FREIGHT) -> None:
+        self.limits = limits
+        self._state: WorldState | None = None
+
+    # -- reset -----------------------------------------------------------------------------
+    def reset(
+        self,
+        layout: str | Layout,
+        scenario: str | Scenario,
+        seed: int,
+        crowd: CrowdSpec | None = None,
+    ) -> WorldState:
+        """Start a new trial: robot at the layout's start pose, pedestrians from the scenario.
+
+        `crowd` replaces the scenario's spawned crowd (benchmarks and tests); the scenario's
+        social force parameters still apply.
+        """
+        self.layout = load_layout(layout) if isinstance(layout, str) else layout
+        self.scenario = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        self.seed = int(seed)
+        spec = crowd if crowd is not None else spawn(self.scenario, self.layout, self.seed)
+        params: SocialForceParams = self.scenario.social_force
+        sdf = distance_field(self.layout)
+        self.crowd = Crowd(spec, params, sdf, self.limits.radius_m)
+        start = self.layout.start
+        self._pose = (start.x_m, start.y_m, start.theta_rad)
+        self._v = 0.0
+        self._omega = 0.0
+        self._robot_vel = np.zeros(2)
+        self._goal = np.array([self.layout.goal.x_m, self.layout.goal.y_m])
+        self._ped_pos = np.array(spec.pos_m, dtype=np.float64)
+        self._ped_vel = np.array(spec.vel_mps, dtype=np.float64)
+        self.physics = Physics(
+            self.layout,
+            np.array(self._pose[:2]),
+            self.limits.radius_m,
+            self._ped_pos,
+            spec.radius_m,
+        )
+        n = spec.n
+        self._ids = frozen_array(np.arange(n), np.int64)
+        self._radius = frozen_array(spec.radius_m)
+        self._group = frozen_array(spec.group, np.int64)
+        self._tick = 0
+        self._command = _ZERO
+        self._command_tick = -(10**9)
+        self._timeout_ticks = self.limits.command_timeout_s / DT_S + 1e-9
+        self._state = self._snapshot(_ZERO, ())
+        return self._state
+
+    # -- step ------------------------------------------------------------------------------
+    def step(self, command: Command | None = None) -> WorldState:
+        """Advance one tick of DT_S. `None` keeps the last command until it times out."""
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        if command is not None:
+            self._command = command
+            self._command_tick = self._tick
+        active = self._command if self._tick - self._command_tick <= self._timeout_ticks else _ZERO
+        v, w = limit_command(active, self._v, self._omega, DT_S, self.limits)
+        x, y, th = self._pose
+        x1, y1, th1 = unicycle_step(x, y, th, v, w, DT_S)
+        chord = ((x1 - x) / DT_S, (y1 - y) / DT_S)
+        ped_vel = self.crowd.velocities(
+            self._ped_pos, self._ped_vel, np.array((x, y)), self._robot_vel, DT_S
+        )
+        robot_xy, robot_vel, ped_pos, ped_vel = self.physics.step(chord, ped_vel, DT_S)
+        self._pose = (float(robot_xy[0]), float(robot_xy[1]), th1)
+        self._robot_vel = robot_vel
+        self._v, self._omega = v, w
+        self._ped_pos, self._ped_vel = ped_pos, ped_vel
+        self._tick += 1
+        contacts = tuple(Contact(kind, oid) for kind, oid in self.physics.robot_contacts())
+        self._state = self._snapshot(active, contacts)
+        return self._state
+
+    @property
+    def state(self) -> WorldState:
+        """The latest snapshot."""
+        if self._state is None:
+            raise RuntimeError("call reset() first")
+        return self._state
+
+    def _snapshot(self, command: Command, contacts: tuple[Contact, ...]) -> WorldState:
+        x, y, th = self._pose
+        robot = RobotState(x, y, th, self._v, self._omega, self.limits.radius_m)
+        pos = self._ped_pos.copy()
+        pos.flags.writeable = False
+        vel = self._ped_vel.copy()
+        vel.flags.writeable = False
+        goal_reached = math.hypot(x - self._goal[0], y - self._goal[1]) <= (
+            self.layout.goal_radius_m
+        )
+        return WorldState(
+            tick=self._tick,
+            t_s=self._tick * DT_S,
+            robot=robot,
+            command=command,
+            ped_ids=self._ids,
+            ped_pos_m=pos,
+            ped_vel_mps=vel,
+            ped_radius_m=self._radius,
+            ped_group=self._group,
+            contacts=contacts,
+            goal_reached=goal_reached,
+        )
