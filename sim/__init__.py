@@ -8,4 +8,13 @@ snapshots at a fixed dt of 1/60 s.
 from sim.layout import Layout, load_layout
 from sim.state import Command, Contact, RobotState, WorldState
 
-__all__ = ["Command", "Contact", "Layout", "RobotState", "WorldState", "load_layout"]
+__all__ = ["Command", "Contact", "Layout", "RobotState", "World", "WorldState", "load_layout"]
+
+
+def __getattr__(name: str) -> object:
+    """`sim.World` is imported lazily (it pulls in pymunk and scipy)."""
+    if name == "World":
+        from sim.world import World
+
+        return World
+    raise AttributeError(f"module 'sim' has no attribute {name!r}")
