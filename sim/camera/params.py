@@ -1,8 +1,8 @@
 """Camera parameters: a pinhole on the robot, pitched slightly down. Configuration is data.
 
 The defaults model a telepresence robot's head camera (the paper's Fig. 2: a forward camera
-on the robot shown on a monitor): eye height 1.2 m, 8 degrees down so that the floor from
-about 2 m ahead is in view (the predicted paths are drawn there), 70 degrees horizontal field
+on the robot shown on a monitor): eye height 1.2 m, 12 degrees down so that the floor from
+about 1.8 m ahead is in view (the predicted paths are drawn there), 70 degrees horizontal field
 of view (a typical webcam), 960x540 (16:9, what the stream sends).
 """
 
@@ -27,7 +27,7 @@ class CameraParams(BaseModel):
         default=1.2, gt=0.05, lt=3.0, description="Height of the optical centre above the floor."
     )
     pitch_down_deg: float = Field(
-        default=8.0, ge=-30.0, le=60.0, description="Downward tilt of the optical axis (degrees)."
+        default=12.0, ge=-30.0, le=60.0, description="Downward tilt of the optical axis (degrees)."
     )
     forward_offset_m: float = Field(
         default=0.0,

@@ -1,0 +1,78 @@
+"""The study's six conditions as data: whether the device renders force, which overlays show.
+
+Overlay names (drawn by `assist.overlay`):
+- "operator_path": green, the robot's predicted path from the operator's command.
+- "guidance_path": red, the path of v_opt (the visual guidance trajectory), shown only while
+  the decision's `guidance_visible` is true.
+- "steering_bars": red bars on the left and right image edges, lengths = `steering_bars`.
+- "footprint": blue, the robot's footprint projected on the floor ahead.
+- "speed": aqua, the speed indicator at the bottom right.
+
+The neutral HUD is "footprint" + "speed": what every condition shows, including MC and H,
+so the conditions differ only in the guidance cues (the paper, section IV-B: the green path
+and the red cue appear in the visual conditions; V-B shows the bars "along with the predicted
+robot path").
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+OverlayName = Literal["operator_path", "guidance_path", "steering_bars", "footprint", "speed"]
+OVERLAY_NAMES: tuple[OverlayName, ...] = (
+    "operator_path",
+    "guidance_path",
+    "steering_bars",
+    "footprint",
+    "speed",
+)
+NEUTRAL_HUD: frozenset[OverlayName] = frozenset({"footprint", "speed"})
+
+
+class Condition(BaseModel):
+    """One experimental condition."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str = Field(min_length=1, max_length=16, description="Short name, e.g. HV-T.")
+    haptic: bool = Field(description="The device renders the guidance force.")
+    overlays: frozenset[OverlayName] = Field(description="Overlays drawn on the camera image.")
+
+    @property
+    def visual(self) -> bool:
+        """Shows a visual guidance cue (trajectory or bars)."""
+        return bool({"guidance_path", "steering_bars"} & self.overlays)
+
+    @property
+    def assisted(self) -> bool:
+        """Any guidance at all (haptic or visual): every condition except manual control."""
+        return self.haptic or self.visual
+
+
+def _c(name: str, haptic: bool, cues: set[OverlayName]) -> Condition:
+    return Condition(name=name, haptic=haptic, overlays=frozenset(NEUTRAL_HUD | cues))
+
+
+DEFAULT_CONDITIONS: dict[str, Condition] = {
+    c.name: c
+    for c in (
+        _c("MC", False, set()),
+        _c("H", True, set()),
+        _c("V-T", False, {"operator_path", "guidance_path"}),
+        _c("V-B", False, {"operator_path", "steering_bars"}),
+        _c("HV-T", True, {"operator_path", "guidance_path"}),
+        _c("HV-B", True, {"operator_path", "steering_bars"}),
+    )
+}
+"""The paper's six conditions, in its order (MC, H, V-T, V-B, HV-T, HV-B)."""
+
+
+def get_condition(name: str, conditions: dict[str, Condition] | None = None) -> Condition:
+    """Look a condition up by name; a clear error lists the known names."""
+    table = DEFAULT_CONDITIONS if conditions is None else conditions
+    try:
+        return table[name]
+    except KeyError:
+        raise ValueError(f"unknown condition {name!r}; known: {', '.join(table)}") from None

@@ -1,0 +1,161 @@
+"""The condition's visual cues drawn over the camera image (paper Fig. 2 and section III-C).
+
+    report = draw_overlays(image, condition, decision, state, camera_params)
+    report.drawn             # e.g. ["footprint", "operator_path", "guidance_path", "speed"]
+    report.steering_bars_px  # (left, right) bar lengths in pixels, when bars were drawn
+
+- green `operator_path` and red `guidance_path`: ribbons painted on the floor in perspective
+  (clipped at the near plane); the red one only while `decision.guidance_visible`;
+- red `steering_bars`: vertical bars on the left and right edges growing up from a baseline,
+  length = steering_bars magnitude x `bar_max_frac` of the image height, over a dark track;
+- blue `footprint`: the robot's width (two floor lines at +-radius) up to `footprint_ahead_m`
+  and the footprint circle there: where the robot's body will be;
+- aqua `speed`: a bar and the speed in m/s at the bottom right, full scale = v_max.
+
+Overlays are drawn on top of the scene (a HUD), opaque, with cv2 fills that release the GIL.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from assist.conditions import Condition, OverlayName
+from assist.decision import Decision
+from sim.camera.params import CameraParams
+from sim.camera.projection import CameraView
+from sim.camera.raster import DisplayList
+from sim.robot import FREIGHT
+from sim.state import WorldState
+
+GREEN_BGR = (40, 200, 40)
+RED_BGR = (30, 30, 230)
+BLUE_BGR = (230, 120, 20)
+AQUA_BGR = (230, 230, 0)
+TRACK_BGR = (40, 40, 60)
+
+
+class OverlayStyle(BaseModel):
+    """Sizes of the overlays (configuration is data)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    path_width_m: float = Field(default=0.12, gt=0, description="Floor width of path ribbons.")
+    footprint_ahead_m: float = Field(
+        default=2.2, gt=0, description="Where the footprint circle is drawn ahead of the robot."
+    )
+    bar_width_frac: float = Field(default=0.03, gt=0, lt=0.2, description="Of image width.")
+    bar_max_frac: float = Field(default=0.6, gt=0, le=0.9, description="Of image height.")
+    bar_base_frac: float = Field(
+        default=0.8, gt=0, le=1.0, description="Bar baseline row, fraction of image height."
+    )
+    speed_full_scale_mps: float = Field(
+        default=FREIGHT.v_forward_max_mps, gt=0, description="Speed of a full speed bar."
+    )
+
+
+@dataclass(slots=True)
+class OverlayReport:
+    """What `draw_overlays` drew: overlay names in drawing order, bar lengths in pixels."""
+
+    drawn: list[OverlayName] = field(default_factory=list)
+    steering_bars_px: tuple[int, int] | None = None
+
+
+def _ribbon(path: np.ndarray, width_m: float) -> np.ndarray | None:
+    """A floor polygon (2K, 2) of width `width_m` around a polyline (K, 2)."""
+    pts = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    keep = np.concatenate([[True], np.any(np.abs(np.diff(pts, axis=0)) > 1e-6, axis=1)])
+    pts = pts[keep]
+    if pts.shape[0] < 2:
+        return None
+    d = np.gradient(pts, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    normal = np.stack([-d[:, 1], d[:, 0]], axis=1) * (0.5 * width_m)
+    return np.vstack([pts + normal, (pts - normal)[::-1]])
+
+
+def _floor_polygon(dl: DisplayList, view: CameraView, poly: np.ndarray | None, bgr) -> None:
+    if poly is not None:
+        dl.add(view.floor_to_camera(poly), bgr, 0.0, convex=False)
+
+
+def draw_overlays(
+    img: np.ndarray,
+    condition: Condition,
+    decision: Decision | None,
+    state: WorldState,
+    params: CameraParams,
+    style: OverlayStyle | None = None,
+) -> OverlayReport:
+    """Draw `condition`'s overlays for this tick onto `img` (in place). Cues that need the
+    assistant (paths, bars) are skipped when `decision` is None."""
+    s = style or OverlayStyle()
+    ov = condition.overlays
+    report = OverlayReport()
+    view = CameraView.from_robot(params, state.robot)
+    robot = state.robot
+
+    floor = DisplayList()
+    if "footprint" in ov:
+        c, sn = math.cos(robot.theta_rad), math.sin(robot.theta_rad)
+        fwd, left = np.array([c, sn]), np.array([-sn, c])
+        here = np.array([robot.x_m, robot.y_m])
+        r, w = robot.radius_m, 0.04
+        ahead = s.footprint_ahead_m
+        for side in (1.0, -1.0):
+            a = here + side * r * left
+            line = np.array([a, a + ahead * fwd])
+            _floor_polygon(floor, view, _ribbon(line, w), BLUE_BGR)
+        ang = np.linspace(0.0, 2.0 * math.pi, 33)
+        circle = here + ahead * fwd + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        _floor_polygon(floor, view, _ribbon(circle, w), BLUE_BGR)
+        report.drawn.append("footprint")
+    if decision is not None and "operator_path" in ov:
+        _floor_polygon(floor, view, _ribbon(decision.operator_path, s.path_width_m), GREEN_BGR)
+        report.drawn.append("operator_path")
+    if decision is not None and "guidance_path" in ov and decision.guidance_visible:
+        _floor_polygon(floor, view, _ribbon(decision.guidance_path, s.path_width_m), RED_BGR)
+        report.drawn.append("guidance_path")
+    floor.draw(img, view)
+
+    h, w_px = img.shape[:2]
+    if decision is not None and "steering_bars" in ov:
+        bw = max(4, round(s.bar_width_frac * w_px))
+        max_len = round(s.bar_max_frac * h)
+        base = round(s.bar_base_frac * h)
+        lengths = tuple(
+            round(min(1.0, max(0.0, float(m))) * max_len) for m in decision.steering_bars
+        )
+        margin = max(4, bw // 2)
+        for x0, length in ((margin, lengths[0]), (w_px - margin - bw, lengths[1])):
+            cv2.rectangle(img, (x0, base - max_len), (x0 + bw - 1, base), TRACK_BGR, 2)
+            if length > 0:
+                cv2.rectangle(img, (x0, base - length), (x0 + bw - 1, base), RED_BGR, -1)
+        report.steering_bars_px = (lengths[0], lengths[1])
+        report.drawn.append("steering_bars")
+    if "speed" in ov:
+        _speed_indicator(img, robot.v_mps, s.speed_full_scale_mps)
+        report.drawn.append("speed")
+    return report
+
+
+def _speed_indicator(img: np.ndarray, v_mps: float, full_mps: float) -> None:
+    """Aqua bar and number at the bottom right."""
+    h, w = img.shape[:2]
+    bw, bh = round(0.16 * w), max(6, round(0.018 * h))
+    x1, y1 = w - round(0.02 * w), h - round(0.04 * h)
+    x0, y0 = x1 - bw, y1 - bh
+    frac = min(1.0, abs(v_mps) / full_mps)
+    cv2.rectangle(img, (x0, y0), (x1, y1), AQUA_BGR, 1)
+    if frac > 0:
+        cv2.rectangle(img, (x0, y0), (x0 + round(frac * bw), y1), AQUA_BGR, -1)
+    scale = 0.5 * h / 540
+    cv2.putText(
+        img, f"{v_mps:4.2f} m/s", (x0, y0 - round(0.015 * h)), cv2.FONT_HERSHEY_SIMPLEX,
+        max(scale, 0.3) * 1.4, AQUA_BGR, max(1, round(2 * h / 540)), cv2.LINE_AA,
+    )  # fmt: skip
