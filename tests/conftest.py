@@ -112,3 +112,95 @@ def sessions(engine):
     from server.db.engine import make_sessionmaker
 
     return make_sessionmaker(engine)
+
+
+# ---------------------------------------------------------------- the study API
+
+
+TEST_SECRET = "test-secret-key-0123456789"
+
+
+@pytest.fixture(scope="session")
+def study_app(db_url, engine, sessions):
+    """The participant and admin routers on the session's database (no live runtime)."""
+    from fastapi import FastAPI
+
+    from server.api import admin, participant
+    from server.settings import Settings
+    from server.study.store import DbTrialStore
+
+    app = FastAPI()
+    app.state.settings = Settings(database_url=db_url, secret_key=TEST_SECRET, public_url=None)
+    app.state.sessionmaker = sessions
+    app.state.trial_store = DbTrialStore(engine, sessions)
+    app.include_router(participant.router)
+    app.include_router(admin.router)
+    return app
+
+
+@pytest.fixture(scope="session")
+def store(study_app):
+    return study_app.state.trial_store
+
+
+@pytest.fixture
+def client(study_app):
+    from fastapi.testclient import TestClient
+
+    with TestClient(study_app) as c:
+        yield c
+
+
+def make_user(sessions, password: str = "correct horse battery") -> str:
+    """A new experimenter with a unique name; returns the username."""
+    from server.auth import hash_password
+    from server.db.models import ExperimenterUser
+
+    name = f"exp-{secrets.token_hex(4)}"
+    with sessions() as db:
+        db.add(ExperimenterUser(username=name, password_hash=hash_password(password)))
+        db.commit()
+    return name
+
+
+@pytest.fixture
+def admin(study_app, sessions):
+    """A logged-in experimenter client sending the CSRF header."""
+    from fastapi.testclient import TestClient
+
+    name = make_user(sessions)
+    with TestClient(study_app) as c:
+        r = c.post("/api/admin/login", json={"username": name, "password": "correct horse battery"})
+        assert r.status_code == 200, r.text
+        c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        c.username = name
+        yield c
+
+
+@pytest.fixture
+def demo_config():
+    from server.study.config import load_demo_config
+
+    return load_demo_config().model_dump(mode="json")
+
+
+@pytest.fixture
+def study(admin, demo_config):
+    """A fresh study (demo config) created through the admin API."""
+    r = admin.post(
+        "/api/admin/studies", json={"name": f"study-{secrets.token_hex(4)}", "config": demo_config}
+    )
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+@pytest.fixture
+def enrol(admin):
+    """enrol(study_id) -> the enrolment JSON (code, token, link, williams_row, ...)."""
+
+    def _enrol(study_id: int) -> dict:
+        r = admin.post(f"/api/admin/studies/{study_id}/participants")
+        assert r.status_code == 201, r.text
+        return r.json()
+
+    return _enrol

@@ -1,5 +1,519 @@
-"""Placeholder router: filled in by the study engineer."""
+"""Experimenter routes under /api/admin: login, studies, participants, trials, notes, audit.
 
-from fastapi import APIRouter
+Every route but login needs the session cookie; every state-changing one also the CSRF header
+(server/auth.py). Every action is written to the hash-chained audit log in the same transaction.
+"""
 
-router = APIRouter()
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from server.api.deps import current_user, get_db, limit_body, require_csrf
+from server.auth import (
+    CSRF_COOKIE,
+    SESSION_COOKIE,
+    SESSION_TTL_S,
+    csrf_token,
+    make_session_cookie,
+    verify_password,
+)
+from server.db.models import (
+    AuditLog,
+    Event,
+    ExperimenterUser,
+    InterviewNote,
+    Participant,
+    Sample,
+    Study,
+    Trial,
+)
+from server.study import audit, service
+from server.study.config import StudyConfig
+
+router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[Depends(limit_body)])
+authed = [Depends(current_user)]
+writes = [Depends(require_csrf)]
+
+Reason = Annotated[str, Field(min_length=1, max_length=2000)]
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class LoginIn(_Body):
+    username: str = Field(min_length=1, max_length=64)
+    password: str = Field(min_length=1, max_length=256)
+
+
+class StudyIn(_Body):
+    name: str = Field(min_length=1, max_length=128)
+    config: dict[str, Any]
+
+
+class StudyEditIn(_Body):
+    config: dict[str, Any]
+
+
+class ReasonIn(_Body):
+    reason: Reason
+
+
+class NoteIn(_Body):
+    text: str = Field(min_length=1, max_length=20_000)
+
+
+def _fail(e: service.StudyError) -> HTTPException:
+    return HTTPException(e.status, detail=e.detail())
+
+
+def _validate_config(raw: dict[str, Any]) -> dict[str, Any]:
+    try:
+        cfg = StudyConfig.model_validate(raw)
+    except ValidationError as e:
+        detail = [
+            {"loc": ["body", "config", *err["loc"]], "msg": err["msg"], "type": err["type"]}
+            for err in e.errors(include_url=False, include_context=False)
+        ]
+        raise HTTPException(422, detail=detail) from None
+    return cfg.model_dump(mode="json")
+
+
+def _link(request: Request, p: Participant) -> str:
+    base = request.app.state.settings.public_url or str(request.base_url).rstrip("/")
+    return f"{base.rstrip('/')}/p/{p.token}"
+
+
+def _actor(user: ExperimenterUser) -> str:
+    return f"user:{user.username}"
+
+
+def _get(db: Session, model, key, what: str):
+    obj = db.get(model, key)
+    if obj is None:
+        raise HTTPException(
+            404, detail=[{"loc": ["path", what], "msg": f"no such {what}", "type": "not_found"}]
+        )
+    return obj
+
+
+def study_json(db: Session, s: Study, with_config: bool = False) -> dict[str, Any]:
+    n = db.scalar(select(func.count()).where(Participant.study_id == s.id))
+    out = {
+        "id": s.id,
+        "name": s.name,
+        "version": s.version,
+        "locked": s.locked_at is not None,
+        "created_at": s.created_at.isoformat(),
+        "participants": n,
+    }
+    if with_config:
+        out["config"] = s.config
+    return out
+
+
+def participant_json(db: Session, request: Request, p: Participant) -> dict[str, Any]:
+    st = service.compute_state(db, p)
+    return {
+        "id": p.id,
+        "study_id": p.study_id,
+        "code": p.code,
+        "status": p.status,
+        "enrolment_index": p.enrolment_index,
+        "williams_row": p.williams_row,
+        "block_order": service.block_order_of(p),
+        "seed": p.seed,
+        "replaces_id": p.replaces_id,
+        "replaced_by_id": p.replaced_by_id,
+        "link": _link(request, p),
+        "progress": {
+            "done": len(st.done_ids),
+            "steps": len(st.steps),
+            "current_step": st.step.id if st.step else None,
+            "on_break": st.on_break is not None,
+        },
+        "consented_at": p.consented_at.isoformat() if p.consented_at else None,
+        "completed_at": p.completed_at.isoformat() if p.completed_at else None,
+    }
+
+
+def trial_json(db: Session, t: Trial) -> dict[str, Any]:
+    n_samples = db.scalar(select(func.count()).where(Sample.trial_id == t.id))
+    n_events = db.scalar(select(func.count()).where(Event.trial_id == t.id))
+    return {
+        "uid": t.uid,
+        "participant_id": t.participant_id,
+        "phase": t.phase,
+        "index": t.index,
+        "total": t.total,
+        "block": t.block,
+        "condition": t.condition,
+        "layout": t.layout,
+        "scenario": t.scenario,
+        "seed": t.seed,
+        "status": t.status,
+        "reason": t.status_reason,
+        "attempt": t.attempt,
+        "started_at": t.started_at.isoformat() if t.started_at else None,
+        "ended_at": t.ended_at.isoformat() if t.ended_at else None,
+        "metrics": t.metrics,
+        "samples": n_samples,
+        "events": n_events,
+    }
+
+
+# ---------------------------------------------------------------- session
+
+
+@router.post("/login")
+def login(body: LoginIn, request: Request, response: Response, db: Session = Depends(get_db)):
+    user = db.scalar(select(ExperimenterUser).where(ExperimenterUser.username == body.username))
+    if user is None or not user.is_active or not verify_password(user.password_hash, body.password):
+        audit.append(db, f"login:{body.username[:40]}", "login_failed")
+        db.commit()
+        raise HTTPException(
+            401,
+            detail=[
+                {
+                    "loc": ["body", "password"],
+                    "msg": "wrong username or password",
+                    "type": "unauthorized",
+                }
+            ],
+        )
+    value, claims = make_session_cookie(
+        request.app.state.settings.secret_key, user.id, user.session_epoch
+    )
+    token = csrf_token(request.app.state.settings.secret_key, claims.session_id)
+    secure = request.url.scheme == "https"
+    response.set_cookie(
+        SESSION_COOKIE,
+        value,
+        max_age=SESSION_TTL_S,
+        httponly=True,
+        samesite="strict",
+        secure=secure,
+        path="/",
+    )
+    response.set_cookie(
+        CSRF_COOKIE,
+        token,
+        max_age=SESSION_TTL_S,
+        httponly=False,
+        samesite="strict",
+        secure=secure,
+        path="/",
+    )
+    audit.append(db, _actor(user), "login")
+    db.commit()
+    return {"username": user.username, "csrf_token": token}
+
+
+@router.post("/logout", dependencies=writes)
+def logout(
+    response: Response,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    user.session_epoch += 1
+    audit.append(db, _actor(user), "logout")
+    db.commit()
+    response.delete_cookie(SESSION_COOKIE, path="/")
+    response.delete_cookie(CSRF_COOKIE, path="/")
+    return {"ok": True}
+
+
+@router.get("/me")
+def me(request: Request, user: ExperimenterUser = Depends(current_user)):
+    token = csrf_token(request.app.state.settings.secret_key, request.state.session_id)
+    return {"username": user.username, "csrf_token": token}
+
+
+# ---------------------------------------------------------------- studies
+
+
+@router.get("/studies", dependencies=authed)
+def list_studies(db: Session = Depends(get_db)):
+    return [study_json(db, s) for s in db.scalars(select(Study).order_by(Study.id))]
+
+
+@router.get("/studies/{study_id}", dependencies=authed)
+def get_study(study_id: int, db: Session = Depends(get_db)):
+    return study_json(db, _get(db, Study, study_id, "study"), with_config=True)
+
+
+@router.post("/studies", status_code=201, dependencies=writes)
+def create_study(
+    body: StudyIn, user: ExperimenterUser = Depends(current_user), db: Session = Depends(get_db)
+):
+    config = _validate_config(body.config)
+    version = (db.scalar(select(func.max(Study.version)).where(Study.name == body.name)) or 0) + 1
+    s = Study(name=body.name, version=version, config=config)
+    db.add(s)
+    db.flush()
+    audit.append(
+        db, _actor(user), "study_create", f"study:{s.id}", {"name": s.name, "version": version}
+    )
+    db.commit()
+    return study_json(db, s, with_config=True)
+
+
+@router.put("/studies/{study_id}", dependencies=writes)
+def edit_study(
+    study_id: int,
+    body: StudyEditIn,
+    response: Response,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    """Edit in place until a participant has started; afterwards a new version is created."""
+    s = _get(db, Study, study_id, "study")
+    config = _validate_config(body.config)
+    if s.locked_at is None:
+        s.config = config
+        audit.append(db, _actor(user), "study_edit", f"study:{s.id}", {"version": s.version})
+        db.commit()
+        return study_json(db, s, with_config=True)
+    version = db.scalar(select(func.max(Study.version)).where(Study.name == s.name)) + 1
+    new = Study(name=s.name, version=version, config=config)
+    db.add(new)
+    db.flush()
+    audit.append(
+        db,
+        _actor(user),
+        "study_new_version",
+        f"study:{new.id}",
+        {"from_study": s.id, "version": version},
+    )
+    db.commit()
+    response.status_code = 201
+    return study_json(db, new, with_config=True)
+
+
+@router.delete("/studies/{study_id}", dependencies=writes)
+def delete_study(
+    study_id: int, user: ExperimenterUser = Depends(current_user), db: Session = Depends(get_db)
+):
+    s = _get(db, Study, study_id, "study")
+    if s.locked_at is not None or s.participants:
+        raise HTTPException(
+            409,
+            detail=[
+                {
+                    "loc": ["path", "study_id"],
+                    "msg": "a study with participants cannot be deleted",
+                    "type": "conflict",
+                }
+            ],
+        )
+    audit.append(
+        db, _actor(user), "study_delete", f"study:{s.id}", {"name": s.name, "version": s.version}
+    )
+    db.delete(s)
+    db.commit()
+    return {"ok": True}
+
+
+# ---------------------------------------------------------------- participants
+
+
+@router.post("/studies/{study_id}/participants", status_code=201, dependencies=writes)
+def enrol(
+    study_id: int,
+    request: Request,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    s = _get(db, Study, study_id, "study")
+    p = service.enrol(db, s)
+    audit.append(
+        db,
+        _actor(user),
+        "participant_enrol",
+        f"participant:{p.id}",
+        {"code": p.code, "williams_row": p.williams_row},
+    )
+    db.commit()
+    return {**participant_json(db, request, p), "token": p.token}
+
+
+@router.get("/studies/{study_id}/participants", dependencies=authed)
+def list_participants(study_id: int, request: Request, db: Session = Depends(get_db)):
+    _get(db, Study, study_id, "study")
+    ps = db.scalars(
+        select(Participant)
+        .where(Participant.study_id == study_id)
+        .order_by(Participant.enrolment_index)
+    )
+    return [participant_json(db, request, p) for p in ps]
+
+
+@router.get("/participants/{participant_id}", dependencies=authed)
+def get_participant(participant_id: int, request: Request, db: Session = Depends(get_db)):
+    p = _get(db, Participant, participant_id, "participant")
+    return participant_json(db, request, p)
+
+
+@router.post("/participants/{participant_id}/withdraw", dependencies=writes)
+def withdraw(
+    participant_id: int,
+    body: ReasonIn,
+    request: Request,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    p = _get(db, Participant, participant_id, "participant")
+    if p.status in ("withdrawn", "replaced"):
+        return participant_json(db, request, p)
+    p.status = "withdrawn"
+    p.withdrawn_at = service.utcnow()
+    p.withdraw_reason = body.reason
+    for t in p.trials:
+        if t.status == "running":
+            service.interrupt_trial(db, t.uid, "participant withdrawn")
+    audit.append(
+        db, _actor(user), "participant_withdraw", f"participant:{p.id}", {"reason": body.reason}
+    )
+    db.commit()
+    return participant_json(db, request, p)
+
+
+@router.post("/participants/{participant_id}/replace", status_code=201, dependencies=writes)
+def replace(
+    participant_id: int,
+    request: Request,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    """Enrol a replacement for a withdrawn participant; it inherits the Williams row."""
+    old = _get(db, Participant, participant_id, "participant")
+    if old.status != "withdrawn":
+        raise HTTPException(
+            409,
+            detail=[
+                {
+                    "loc": ["path", "participant_id"],
+                    "msg": f"participant is {old.status}; withdraw first",
+                    "type": "conflict",
+                }
+            ],
+        )
+    new = service.enrol(db, old.study, replaces=old)
+    audit.append(
+        db,
+        _actor(user),
+        "participant_replace",
+        f"participant:{new.id}",
+        {"replaces": old.id, "code": new.code, "williams_row": new.williams_row},
+    )
+    db.commit()
+    return {**participant_json(db, request, new), "token": new.token}
+
+
+@router.get("/participants/{participant_id}/trials", dependencies=authed)
+def list_trials(participant_id: int, db: Session = Depends(get_db)):
+    p = _get(db, Participant, participant_id, "participant")
+    return [trial_json(db, t) for t in p.trials]
+
+
+@router.get("/trials/{uid}", dependencies=authed)
+def get_trial(uid: str, db: Session = Depends(get_db)):
+    t = service.trial_by_uid(db, uid)
+    if t is None:
+        raise HTTPException(
+            404, detail=[{"loc": ["path", "uid"], "msg": "no such trial", "type": "not_found"}]
+        )
+    events = db.scalars(select(Event).where(Event.trial_id == t.id).order_by(Event.t_s))
+    return {
+        **trial_json(db, t),
+        "event_list": [{"t_s": e.t_s, "kind": e.kind, "detail": e.detail} for e in events],
+    }
+
+
+@router.post("/trials/{uid}/invalidate", dependencies=writes)
+def invalidate(
+    uid: str,
+    body: ReasonIn,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    try:
+        t = service.invalidate_trial(db, uid, body.reason)
+    except service.StudyError as e:
+        db.rollback()
+        raise _fail(e) from None
+    audit.append(db, _actor(user), "trial_invalidate", f"trial:{uid}", {"reason": body.reason})
+    db.commit()
+    return trial_json(db, t)
+
+
+# ---------------------------------------------------------------- notes, audit
+
+
+@router.post("/participants/{participant_id}/notes", status_code=201, dependencies=writes)
+def add_note(
+    participant_id: int,
+    body: NoteIn,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+):
+    p = _get(db, Participant, participant_id, "participant")
+    n = InterviewNote(participant_id=p.id, author_id=user.id, text=body.text)
+    db.add(n)
+    db.flush()
+    audit.append(db, _actor(user), "note_add", f"participant:{p.id}", {"note_id": n.id})
+    db.commit()
+    return {"id": n.id, "text": n.text, "created_at": n.created_at.isoformat()}
+
+
+@router.get("/participants/{participant_id}/notes", dependencies=authed)
+def list_notes(participant_id: int, db: Session = Depends(get_db)):
+    _get(db, Participant, participant_id, "participant")
+    notes = db.scalars(
+        select(InterviewNote)
+        .where(InterviewNote.participant_id == participant_id)
+        .order_by(InterviewNote.id)
+    )
+    return [
+        {
+            "id": n.id,
+            "text": n.text,
+            "author_id": n.author_id,
+            "created_at": n.created_at.isoformat(),
+        }
+        for n in notes
+    ]
+
+
+@router.get("/audit", dependencies=authed)
+def list_audit(
+    db: Session = Depends(get_db),
+    limit: int = Query(100, ge=1, le=1000),
+    before_seq: int | None = Query(None, ge=1),
+):
+    q = select(AuditLog).order_by(AuditLog.seq.desc()).limit(limit)
+    if before_seq is not None:
+        q = q.where(AuditLog.seq < before_seq)
+    ok, bad = audit.verify_chain(db)
+    return {
+        "chain_ok": ok,
+        "first_bad_seq": bad,
+        "entries": [
+            {
+                "seq": e.seq,
+                "at": e.at.isoformat(),
+                "actor": e.actor,
+                "action": e.action,
+                "target": e.target,
+                "detail": e.detail,
+                "hash": e.hash,
+                "prev_hash": e.prev_hash,
+            }
+            for e in db.scalars(q)
+        ],
+    }

@@ -1,5 +1,201 @@
-"""Placeholder router: filled in by the study engineer."""
+"""Participant routes, reached only through the participant's own access token.
 
-from fastapi import APIRouter
+GET  /api/p/{token}/state                 the current protocol step (the server decides)
+POST /api/p/{token}/consent               {"agree": true, "submission_id"}
+POST /api/p/{token}/questionnaire         {"step_id", "submission_id", "answers": {item: 1-7}}
+POST /api/p/{token}/ranking               {"step_id", "submission_id", "order": [condition]}
+POST /api/p/{token}/break | /resume       a break between trials
+Every POST answers with the new state; a retried submission (same submission_id) changes nothing.
+"""
 
-router = APIRouter()
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.api.deps import get_db, limit_body, participant_by_token
+from server.db.models import Participant
+from server.study import service
+from server.study.config import LikertItem
+from server.study.protocol import (
+    ConsentStep,
+    DoneStep,
+    QuestionnaireStep,
+    RankingStep,
+    SkillConfidenceStep,
+    TrialSlot,
+)
+
+router = APIRouter(
+    prefix="/api/p/{token}", tags=["participant"], dependencies=[Depends(limit_body)]
+)
+
+SubmissionId = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
+StepId = Annotated[str, Field(min_length=1, max_length=64)]
+Likert = Annotated[StrictInt, Field(ge=1, le=7)]
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ConsentIn(_Body):
+    agree: Literal[True]
+    submission_id: SubmissionId | None = None
+
+
+class QuestionnaireIn(_Body):
+    step_id: StepId
+    submission_id: SubmissionId
+    answers: dict[Annotated[str, Field(max_length=64)], Likert] = Field(max_length=50)
+
+
+class RankingIn(_Body):
+    step_id: StepId
+    submission_id: SubmissionId
+    order: list[Annotated[str, Field(max_length=32)]] = Field(min_length=1, max_length=20)
+
+
+def _item(i: LikertItem, points: int) -> dict[str, Any]:
+    return {
+        "id": i.id,
+        "text": i.text,
+        "version": i.version,
+        "low_label": i.low_label,
+        "high_label": i.high_label,
+        "scale_min": 1,
+        "scale_max": points,
+    }
+
+
+def step_view(st: service.ParticipantState) -> dict[str, Any]:
+    """The JSON the participant page renders for the current step."""
+    p, cfg, step = st.participant, st.config, st.step
+    if step is None:
+        return {"id": p.status, "kind": p.status}
+    if isinstance(step, ConsentStep):
+        return {"id": step.id, "kind": "consent", "title": cfg.title, "text": cfg.consent_text}
+    if isinstance(step, TrialSlot):
+        t = st.trial
+        view: dict[str, Any] = {
+            "id": step.id,
+            "kind": "trial",
+            "phase": step.phase,
+            "index": step.index,
+            "total": step.total,
+            "block": step.block,
+            "layout": step.layout,
+            "scenario": step.scenario,
+            "uid": t.uid if t else None,
+            "status": t.status if t else "pending",
+            "attempt": t.attempt if t else 1,
+            "time_limit_s": cfg.familiarization.time_limit_s
+            if step.phase == "familiarization"
+            else None,
+            "condition": step.condition if cfg.show_condition_name else None,
+        }
+        if st.on_break is not None:
+            return {
+                "id": "break",
+                "kind": "break",
+                "next": view,
+                "since": st.on_break.started_at.isoformat(),
+            }
+        view["can_break"] = t is not None and t.status == "pending"
+        return view
+    if isinstance(step, QuestionnaireStep):
+        return {
+            "id": step.id,
+            "kind": "questionnaire",
+            "form": "post_block",
+            "block": step.block,
+            "total_blocks": cfg.blocks,
+            "condition": step.condition if cfg.show_condition_name else None,
+            "items": [_item(i, cfg.likert_points) for i in step.items],
+        }
+    if isinstance(step, SkillConfidenceStep):
+        return {
+            "id": step.id,
+            "kind": "questionnaire",
+            "form": "skill_confidence",
+            "items": [_item(step.item, cfg.likert_points)],
+        }
+    if isinstance(step, RankingStep):
+        return {
+            "id": step.id,
+            "kind": "ranking",
+            "criterion": step.criterion.id,
+            "prompt": step.criterion.prompt,
+            "initial_order": list(step.initial_order),
+            "conditions": [{"id": c, "label": cfg.label(c)} for c in step.initial_order],
+        }
+    if isinstance(step, DoneStep):
+        return {"id": step.id, "kind": "done"}
+    raise AssertionError(step)
+
+
+def state_view(db: Session, p: Participant) -> dict[str, Any]:
+    st = service.compute_state(db, p)
+    return {
+        "participant": {"code": p.code, "status": p.status},
+        "progress": {"step": st.step_index + 1, "steps": len(st.steps), "done": len(st.done_ids)},
+        "step": step_view(st),
+    }
+
+
+def _run(db: Session, p: Participant, action, *args) -> dict[str, Any]:
+    """Do `action` in one transaction; StudyError -> 4xx; a racing duplicate -> replay."""
+    try:
+        action(db, p, *args)
+        db.commit()
+    except service.StudyError as e:
+        db.rollback()
+        raise HTTPException(e.status, detail=e.detail()) from None
+    except IntegrityError:  # a concurrent identical submission won the race
+        db.rollback()
+    db.refresh(p)
+    return state_view(db, p)
+
+
+@router.get("/state")
+def get_state(p: Participant = Depends(participant_by_token), db: Session = Depends(get_db)):
+    return state_view(db, p)
+
+
+@router.post("/consent")
+def post_consent(
+    body: ConsentIn, p: Participant = Depends(participant_by_token), db: Session = Depends(get_db)
+):
+    return _run(db, p, service.give_consent, body.submission_id)
+
+
+@router.post("/questionnaire")
+def post_questionnaire(
+    body: QuestionnaireIn,
+    p: Participant = Depends(participant_by_token),
+    db: Session = Depends(get_db),
+):
+    return _run(
+        db, p, service.submit_questionnaire, body.step_id, body.submission_id, dict(body.answers)
+    )
+
+
+@router.post("/ranking")
+def post_ranking(
+    body: RankingIn, p: Participant = Depends(participant_by_token), db: Session = Depends(get_db)
+):
+    return _run(db, p, service.submit_ranking, body.step_id, body.submission_id, list(body.order))
+
+
+@router.post("/break")
+def post_break(p: Participant = Depends(participant_by_token), db: Session = Depends(get_db)):
+    return _run(db, p, service.start_break)
+
+
+@router.post("/resume")
+def post_resume(p: Participant = Depends(participant_by_token), db: Session = Depends(get_db)):
+    return _run(db, p, service.end_break)

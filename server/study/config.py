@@ -1,0 +1,181 @@
+"""The study's configuration as validated data (pydantic): what a study is, not how it runs.
+
+`StudyConfig` is stored with each study version (JSON). Conditions are assist.conditions
+`Condition`s; questionnaire items and ranking criteria say to which conditions they apply with
+condition names or the tags "all", "assisted" (Condition.assisted) and "haptic".
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from assist.conditions import DEFAULT_CONDITIONS, Condition
+
+DEMO_STUDY_PATH = Path(__file__).with_name("demo_study.json")
+TAGS = ("all", "assisted", "haptic")
+ID_PATTERN = r"^[a-z][a-z0-9_]{0,63}$"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class LikertItem(_Strict):
+    """A 7-point item; `version` changes whenever its text does (stored with every answer)."""
+
+    id: str = Field(pattern=ID_PATTERN)
+    text: str = Field(min_length=1, max_length=1000)
+    version: int = Field(default=1, ge=1)
+    low_label: str = Field(min_length=1, max_length=200)
+    high_label: str = Field(min_length=1, max_length=200)
+    applies_to: tuple[str, ...] = Field(default=("all",), min_length=1)
+
+
+class RankingCriterion(_Strict):
+    """Rank the conditions it applies to (1 = best)."""
+
+    id: str = Field(pattern=ID_PATTERN)
+    prompt: str = Field(min_length=1, max_length=1000)
+    applies_to: tuple[str, ...] = Field(default=("all",), min_length=1)
+
+
+class Familiarization(_Strict):
+    """Free driving on the open floor until the participant says ready, at most `time_limit_s`."""
+
+    layout: str = "open"
+    scenario: str = "none"
+    condition: str = "MC"
+    time_limit_s: float = Field(default=420.0, gt=0, le=3600)
+
+
+class StudyConfig(_Strict):
+    """Everything the protocol needs (see DESIGN.md "Study protocol")."""
+
+    title: str = Field(min_length=1, max_length=200)
+    consent_text: str = Field(min_length=1, max_length=20_000)
+    show_condition_name: bool = True
+    conditions: tuple[Condition, ...] = Field(
+        default=tuple(DEFAULT_CONDITIONS.values()), min_length=2
+    )
+    condition_labels: dict[str, str] = Field(default_factory=dict)
+    """What participants read for a condition (rankings, and trials if shown); default: name."""
+    assistance: dict[str, Any] = Field(default_factory=dict)
+    """assist.params.AssistParams overrides, passed to the assistant of every trial."""
+    haptic_gain_kp_n: float = Field(default=3.0, gt=0, le=50)
+    """The fixed haptic gain Kp of F = Kp (v_opt - v_pref) (paper eq. 3), sent as `kp_n`."""
+    layouts: tuple[str, ...] = Field(default=("hall-a", "hall-b"), min_length=1)
+    scenarios: tuple[str, ...] = Field(default=("approach", "crossing", "random"), min_length=1)
+    familiarization: Familiarization = Familiarization()
+    learning_trials: int = Field(default=12, ge=0, le=200)
+    blocks: int = Field(default=6, ge=1, le=50)
+    trials_per_block: int = Field(default=3, ge=1, le=50)
+    questionnaire: tuple[LikertItem, ...] = Field(min_length=1)
+    skill_confidence: LikertItem
+    rankings: tuple[RankingCriterion, ...] = ()
+    likert_points: Literal[7] = 7
+
+    @field_validator("layouts", "scenarios")
+    @classmethod
+    def _unique_names(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        if len(set(v)) != len(v):
+            raise ValueError("names must be unique")
+        if any(not s or len(s) > 64 for s in v):
+            raise ValueError("names must be 1-64 characters")
+        return v
+
+    @field_validator("assistance")
+    @classmethod
+    def _assist_params(cls, v: dict[str, Any]) -> dict[str, Any]:
+        from assist.params import AssistParams
+
+        if "kp_n" in v:
+            raise ValueError("set the haptic gain with haptic_gain_kp_n, not assistance.kp_n")
+        AssistParams.model_validate(v)
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> StudyConfig:
+        names = self.condition_names
+        if len(set(names)) != len(names):
+            raise ValueError("conditions: names must be unique")
+        n = len(names)
+        if self.blocks != n:
+            raise ValueError(f"blocks: must equal the number of conditions ({n}), one block each")
+        if self.learning_trials % n:
+            raise ValueError(f"learning_trials: must be a multiple of the {n} conditions")
+        if self.trials_per_block % len(self.scenarios):
+            raise ValueError(
+                f"trials_per_block: must be a multiple of the {len(self.scenarios)} scenarios"
+            )
+        if self.familiarization.condition not in names:
+            raise ValueError(
+                f"familiarization.condition: unknown condition {self.familiarization.condition!r}"
+            )
+        for field, entries in (
+            ("questionnaire", self.questionnaire),
+            ("rankings", self.rankings),
+            ("skill_confidence", (self.skill_confidence,)),
+        ):
+            ids = [e.id for e in entries]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"{field}: ids must be unique")
+            for e in entries:
+                for sel in e.applies_to:
+                    if sel not in TAGS and sel not in names:
+                        raise ValueError(
+                            f"{field}.{e.id}.applies_to: unknown condition or tag {sel!r}"
+                        )
+        for name in self.condition_labels:
+            if name not in names:
+                raise ValueError(f"condition_labels: unknown condition {name!r}")
+        for r in self.rankings:
+            if len(self.resolve(r.applies_to)) < 2:
+                raise ValueError(f"rankings.{r.id}.applies_to: fewer than 2 conditions")
+        return self
+
+    @property
+    def condition_names(self) -> list[str]:
+        return [c.name for c in self.conditions]
+
+    def condition(self, name: str) -> Condition:
+        """The condition called `name` (KeyError if unknown)."""
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def resolve(self, applies_to: tuple[str, ...]) -> list[str]:
+        """The condition names a selector list picks, in the study's condition order."""
+        out = []
+        for c in self.conditions:
+            for sel in applies_to:
+                if (
+                    sel == "all"
+                    or sel == c.name
+                    or (sel == "assisted" and c.assisted)
+                    or (sel == "haptic" and c.haptic)
+                ):
+                    out.append(c.name)
+                    break
+        return out
+
+    def label(self, name: str) -> str:
+        """The participant-facing label of a condition."""
+        return self.condition_labels.get(name, name)
+
+    def items_for(self, condition: str) -> list[LikertItem]:
+        """The post-block items asked after a block of `condition`."""
+        return [i for i in self.questionnaire if condition in self.resolve(i.applies_to)]
+
+    def assist_params_for_trials(self) -> dict[str, Any]:
+        """The dict each TrialSpec carries to the assistant (overrides + the haptic gain)."""
+        return {**self.assistance, "kp_n": self.haptic_gain_kp_n}
+
+
+def load_demo_config() -> StudyConfig:
+    """The paper's study (server/study/demo_study.json)."""
+    return StudyConfig.model_validate(json.loads(DEMO_STUDY_PATH.read_text()))

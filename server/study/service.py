@@ -1,0 +1,541 @@
+"""The study's state machine on the database: where a participant is, and what each action does.
+
+The plan (server/study/protocol.py) says which steps exist; the rows say which are done. The
+current step is the running trial if there is one, else the first step not done. Every function
+works in the caller's session; the caller commits. Errors are `StudyError`s that the routers turn
+into 4xx responses naming the field.
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+from uuid import uuid4
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from server.db.models import (
+    Participant,
+    ParticipantBreak,
+    QuestionnaireAnswer,
+    Ranking,
+    SkillConfidence,
+    Study,
+    Trial,
+    utcnow,
+)
+from server.live.seam import TrialSpec
+from server.study.config import StudyConfig
+from server.study.protocol import (
+    ConsentStep,
+    DoneStep,
+    QuestionnaireStep,
+    RankingStep,
+    SkillConfidenceStep,
+    Step,
+    TrialSlot,
+    block_order,
+    plan,
+)
+from server.study.williams import n_rows
+
+INACTIVE = ("withdrawn", "replaced")
+
+
+class StudyError(Exception):
+    """A refused action: HTTP `status`, the offending field's `loc`, a message."""
+
+    def __init__(self, status: int, loc: tuple[str | int, ...], msg: str, kind: str = "invalid"):
+        super().__init__(msg)
+        self.status, self.loc, self.msg, self.kind = status, loc, msg, kind
+
+    def detail(self) -> list[dict[str, Any]]:
+        return [{"loc": list(self.loc), "msg": self.msg, "type": self.kind}]
+
+
+def conflict(loc: tuple[str | int, ...], msg: str) -> StudyError:
+    return StudyError(409, loc, msg, "conflict")
+
+
+def invalid(loc: tuple[str | int, ...], msg: str) -> StudyError:
+    return StudyError(422, loc, msg, "value_error")
+
+
+@lru_cache(maxsize=64)
+def _parse_config(text: str) -> StudyConfig:
+    return StudyConfig.model_validate_json(text)
+
+
+def study_config(study: Study) -> StudyConfig:
+    """The validated config of a study version (cached by content)."""
+    return _parse_config(json.dumps(study.config, sort_keys=True))
+
+
+def participant_plan(p: Participant) -> list[Step]:
+    return plan(study_config(p.study), p.seed, p.williams_row)
+
+
+# ---------------------------------------------------------------- enrolment
+
+
+def enrol(session: Session, study: Study, replaces: Participant | None = None) -> Participant:
+    """A new participant: the next enrolment index and Williams row (or the replaced one's)."""
+    cfg = study_config(study)
+    index = session.scalar(
+        select(func.coalesce(func.max(Participant.enrolment_index) + 1, 0)).where(
+            Participant.study_id == study.id
+        )
+    )
+    if replaces is None:
+        fresh = session.scalar(
+            select(func.count()).where(
+                Participant.study_id == study.id, Participant.replaces_id.is_(None)
+            )
+        )
+        row = fresh % n_rows(len(cfg.conditions))
+    else:
+        row = replaces.williams_row
+    p = Participant(
+        study_id=study.id,
+        code=f"P{index + 1:03d}-{secrets.token_hex(2).upper()}",
+        token=secrets.token_urlsafe(24),
+        enrolment_index=index,
+        williams_row=row,
+        seed=secrets.randbits(31),
+        status="enrolled",
+        replaces_id=replaces.id if replaces else None,
+    )
+    session.add(p)
+    session.flush()
+    if replaces is not None:
+        replaces.status = "replaced"
+        replaces.replaced_by_id = p.id
+    return p
+
+
+def _new_attempt(session: Session, p: Participant, slot: TrialSlot, attempt: int) -> Trial:
+    t = Trial(
+        uid=uuid4().hex,
+        participant_id=p.id,
+        phase=slot.phase,
+        index=slot.index,
+        total=slot.total,
+        block=slot.block,
+        condition=slot.condition,
+        layout=slot.layout,
+        scenario=slot.scenario,
+        seed=slot.seed,
+        status="pending",
+        attempt=attempt,
+    )
+    session.add(t)
+    return t
+
+
+# ---------------------------------------------------------------- state
+
+
+@dataclass
+class ParticipantState:
+    """Where a participant is: the current step, its index in the plan, the latest attempts."""
+
+    participant: Participant
+    config: StudyConfig
+    steps: list[Step]
+    step: Step | None
+    step_index: int
+    latest: dict[tuple[str, int], Trial]
+    on_break: ParticipantBreak | None
+    done_ids: set[str] = field(default_factory=set)
+
+    @property
+    def trial(self) -> Trial | None:
+        """The attempt of the current trial step, when the current step is a trial."""
+        if isinstance(self.step, TrialSlot):
+            return self.latest.get((self.step.phase, self.step.index))
+        return None
+
+
+def latest_attempts(session: Session, p: Participant) -> dict[tuple[str, int], Trial]:
+    out: dict[tuple[str, int], Trial] = {}
+    for t in session.scalars(select(Trial).where(Trial.participant_id == p.id)):
+        key = (t.phase, t.index)
+        if key not in out or t.attempt > out[key].attempt:
+            out[key] = t
+    return out
+
+
+def compute_state(session: Session, p: Participant) -> ParticipantState:
+    """The participant's current step (None when withdrawn or replaced)."""
+    cfg = study_config(p.study)
+    steps = plan(cfg, p.seed, p.williams_row)
+    latest = latest_attempts(session, p) if p.consented_at else {}
+    answered = set(
+        session.scalars(
+            select(QuestionnaireAnswer.step_id).where(QuestionnaireAnswer.participant_id == p.id)
+        )
+    )
+    ranked = set(session.scalars(select(Ranking.criterion).where(Ranking.participant_id == p.id)))
+    skill = session.scalar(select(SkillConfidence.id).where(SkillConfidence.participant_id == p.id))
+    brk = session.scalars(
+        select(ParticipantBreak).where(
+            ParticipantBreak.participant_id == p.id, ParticipantBreak.ended_at.is_(None)
+        )
+    ).first()
+
+    def done(s: Step) -> bool:
+        if isinstance(s, ConsentStep):
+            return p.consented_at is not None
+        if isinstance(s, TrialSlot):
+            t = latest.get((s.phase, s.index))
+            return t is not None and t.status == "completed"
+        if isinstance(s, QuestionnaireStep):
+            return s.id in answered
+        if isinstance(s, SkillConfidenceStep):
+            return skill is not None
+        if isinstance(s, RankingStep):
+            return s.criterion.id in ranked
+        return False
+
+    done_ids = {s.id for s in steps if done(s)}
+    current: Step | None = None
+    index = len(steps) - 1
+    running = [t for t in latest.values() if t.status == "running"]
+    if running:
+        t = running[0]
+        for i, s in enumerate(steps):
+            if isinstance(s, TrialSlot) and (s.phase, s.index) == (t.phase, t.index):
+                current, index = s, i
+    if current is None:
+        for i, s in enumerate(steps):
+            if s.id not in done_ids:
+                current, index = s, i
+                break
+    if p.status in INACTIVE:
+        current = None
+    return ParticipantState(p, cfg, steps, current, index, latest, brk, done_ids)
+
+
+def _check_active(p: Participant) -> None:
+    if p.status in INACTIVE:
+        raise conflict(("participant",), f"participant is {p.status}")
+
+
+def _check_step(state: ParticipantState, step_id: str) -> None:
+    if state.step is None or state.step.id != step_id:
+        current = state.step.id if state.step else None
+        raise conflict(("body", "step_id"), f"not the current step (current: {current!r})")
+    if state.on_break is not None:
+        raise conflict(("body", "step_id"), "the participant is on a break; resume first")
+
+
+def _maybe_complete(session: Session, p: Participant) -> None:
+    session.flush()
+    session.expire_all()
+    st = compute_state(session, p)
+    if isinstance(st.step, DoneStep) and p.status == "active":
+        p.status = "completed"
+        p.completed_at = utcnow()
+
+
+# ---------------------------------------------------------------- participant actions
+
+
+def give_consent(session: Session, p: Participant, submission_id: str | None) -> None:
+    """Record consent (idempotent), lock the study version, and lay out every trial slot."""
+    _check_active(p)
+    if p.consented_at is not None:
+        return
+    p.consented_at = utcnow()
+    p.consent_submission_id = submission_id
+    p.status = "active"
+    if p.study.locked_at is None:
+        p.study.locked_at = p.consented_at
+    for s in participant_plan(p):
+        if isinstance(s, TrialSlot):
+            _new_attempt(session, p, s, 1)
+
+
+def _already(session: Session, model, p: Participant, submission_id: str) -> bool:
+    return (
+        session.scalar(
+            select(model.id)
+            .where(model.participant_id == p.id, model.submission_id == submission_id)
+            .limit(1)
+        )
+        is not None
+    )
+
+
+def submit_questionnaire(
+    session: Session, p: Participant, step_id: str, submission_id: str, answers: dict[str, int]
+) -> bool:
+    """Store a post-block questionnaire or the skill confidence; False when a replayed retry."""
+    _check_active(p)
+    if _already(session, QuestionnaireAnswer, p, submission_id) or _already(
+        session, SkillConfidence, p, submission_id
+    ):
+        return False
+    st = compute_state(session, p)
+    _check_step(st, step_id)
+    step = st.step
+    if isinstance(step, SkillConfidenceStep):
+        asked = [step.item]
+    elif isinstance(step, QuestionnaireStep):
+        asked = list(step.items)
+    else:
+        raise conflict(("body", "step_id"), "the current step is not a questionnaire")
+    ids = {i.id for i in asked}
+    for key in answers:
+        if key not in ids:
+            raise invalid(("body", "answers", key), "item not asked in this step")
+    for item in asked:
+        if item.id not in answers:
+            raise invalid(("body", "answers", item.id), "answer required")
+        v = answers[item.id]
+        if not 1 <= v <= st.config.likert_points:
+            raise invalid(("body", "answers", item.id), f"must be 1-{st.config.likert_points}")
+    if isinstance(step, SkillConfidenceStep):
+        session.add(
+            SkillConfidence(
+                participant_id=p.id,
+                value=answers[step.item.id],
+                item_version=step.item.version,
+                submission_id=submission_id,
+            )
+        )
+    else:
+        for item in step.items:
+            session.add(
+                QuestionnaireAnswer(
+                    participant_id=p.id,
+                    step_id=step.id,
+                    block=step.block,
+                    condition=step.condition,
+                    item_id=item.id,
+                    item_version=item.version,
+                    value=answers[item.id],
+                    submission_id=submission_id,
+                )
+            )
+        for item in step.skipped:  # not asked: stored as missing, never as 0
+            session.add(
+                QuestionnaireAnswer(
+                    participant_id=p.id,
+                    step_id=step.id,
+                    block=step.block,
+                    condition=step.condition,
+                    item_id=item.id,
+                    item_version=item.version,
+                    value=None,
+                    submission_id=submission_id,
+                )
+            )
+    _maybe_complete(session, p)
+    return True
+
+
+def submit_ranking(
+    session: Session, p: Participant, step_id: str, submission_id: str, order: list[str]
+) -> bool:
+    """Store a complete ranking (order[0] = rank 1); False when a replayed retry."""
+    _check_active(p)
+    if _already(session, Ranking, p, submission_id):
+        return False
+    st = compute_state(session, p)
+    _check_step(st, step_id)
+    step = st.step
+    if not isinstance(step, RankingStep):
+        raise conflict(("body", "step_id"), "the current step is not a ranking")
+    allowed = set(step.conditions)
+    seen: set[str] = set()
+    for i, cond in enumerate(order):
+        if cond not in allowed:
+            raise invalid(("body", "order", i), f"unknown condition {cond!r} for this ranking")
+        if cond in seen:
+            raise invalid(("body", "order", i), f"condition {cond!r} repeated")
+        seen.add(cond)
+    missing = [c for c in step.conditions if c not in seen]
+    if missing:
+        raise invalid(("body", "order"), f"incomplete ranking: missing {', '.join(missing)}")
+    for rank, cond in enumerate(order, start=1):
+        session.add(
+            Ranking(
+                participant_id=p.id,
+                criterion=step.criterion.id,
+                condition=cond,
+                rank=rank,
+                initial_position=step.initial_order.index(cond),
+                submission_id=submission_id,
+            )
+        )
+    _maybe_complete(session, p)
+    return True
+
+
+def start_break(session: Session, p: Participant) -> None:
+    """Begin a break (only between trials); idempotent."""
+    _check_active(p)
+    st = compute_state(session, p)
+    if st.on_break is not None:
+        return
+    t = st.trial
+    if t is None or t.status != "pending":
+        raise conflict(("step",), "a break can be taken only between trials")
+    session.add(ParticipantBreak(participant_id=p.id))
+
+
+def end_break(session: Session, p: Participant) -> None:
+    """End the current break; idempotent."""
+    _check_active(p)
+    for b in session.scalars(
+        select(ParticipantBreak).where(
+            ParticipantBreak.participant_id == p.id, ParticipantBreak.ended_at.is_(None)
+        )
+    ):
+        b.ended_at = utcnow()
+
+
+# ---------------------------------------------------------------- trials (live session, admin)
+
+
+def trial_by_uid(session: Session, uid: str) -> Trial | None:
+    return session.scalar(select(Trial).where(Trial.uid == uid))
+
+
+def trial_spec(t: Trial, cfg: StudyConfig) -> TrialSpec:
+    """The seam's view of a trial attempt."""
+    cond = cfg.condition(t.condition)
+    return TrialSpec(
+        uid=t.uid,
+        phase=t.phase,
+        index=t.index,
+        total=t.total,
+        block=t.block,
+        condition=t.condition,
+        haptic=cond.haptic,
+        overlays=frozenset(cond.overlays),
+        layout=t.layout,
+        scenario=t.scenario,
+        seed=t.seed,
+        show_condition=cfg.show_condition_name,
+        time_limit_s=cfg.familiarization.time_limit_s if t.phase == "familiarization" else None,
+        assist_params=cfg.assist_params_for_trials(),
+    )
+
+
+def participant_known(session: Session, token: str) -> bool:
+    """The token exists and its participant is not withdrawn or replaced."""
+    status = session.scalar(select(Participant.status).where(Participant.token == token))
+    return status is not None and status not in INACTIVE
+
+
+def current_trial(session: Session, token: str) -> TrialSpec | None:
+    """The trial the participant should drive now (None on a break or at a non-driving step)."""
+    p = session.scalar(select(Participant).where(Participant.token == token))
+    if p is None or p.status != "active":
+        return None
+    st = compute_state(session, p)
+    t = st.trial
+    if t is None or (st.on_break is not None and t.status != "running"):
+        return None
+    if t.status not in ("pending", "running"):
+        return None
+    return trial_spec(t, st.config)
+
+
+def start_trial(session: Session, uid: str) -> Trial:
+    """pending -> running (idempotent when already running)."""
+    t = trial_by_uid(session, uid)
+    if t is None:
+        raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
+    if t.status == "running":
+        return t
+    if t.status != "pending":
+        raise conflict(("uid",), f"trial is {t.status}, not pending")
+    p = t.participant
+    if p.status != "active":
+        raise conflict(("participant",), f"participant is {p.status}")
+    st = compute_state(session, p)
+    if st.trial is None or st.trial.id != t.id:
+        raise conflict(("uid",), "not the participant's current trial")
+    if st.on_break is not None:
+        raise conflict(("uid",), "the participant is on a break")
+    t.status = "running"
+    t.started_at = utcnow()
+    return t
+
+
+def finish_trial(session: Session, uid: str, metrics: dict[str, Any]) -> Trial:
+    """running -> completed with metrics; a repeat call only merges metrics."""
+    t = trial_by_uid(session, uid)
+    if t is None:
+        raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
+    metrics = json.loads(json.dumps(metrics, default=float))
+    if t.status in ("completed", "invalidated", "interrupted"):
+        t.metrics = {**(t.metrics or {}), **metrics}
+        return t
+    if t.status != "running":
+        raise conflict(("uid",), f"trial is {t.status}, not running")
+    t.status = "completed"
+    t.ended_at = utcnow()
+    t.metrics = {**(t.metrics or {}), **metrics}
+    _maybe_complete(session, t.participant)
+    return t
+
+
+def _requeue(session: Session, t: Trial) -> Trial:
+    """A new pending attempt of the same slot (same seed, layout, scenario)."""
+    slot = TrialSlot(t.phase, t.index, t.total, t.block, t.condition, t.layout, t.scenario, t.seed)
+    newest = session.scalar(
+        select(func.max(Trial.attempt)).where(
+            Trial.participant_id == t.participant_id, Trial.phase == t.phase, Trial.index == t.index
+        )
+    )
+    return _new_attempt(session, t.participant, slot, (newest or t.attempt) + 1)
+
+
+def interrupt_trial(session: Session, uid: str, reason: str) -> Trial | None:
+    """running -> interrupted (samples kept) and a new attempt offered; None if not running."""
+    t = trial_by_uid(session, uid)
+    if t is None or t.status != "running":
+        return None
+    t.status = "interrupted"
+    t.status_reason = reason[:2000]
+    t.ended_at = utcnow()
+    if t.participant.status == "active":
+        _requeue(session, t)
+    return t
+
+
+def invalidate_trial(session: Session, uid: str, reason: str) -> Trial:
+    """Experimenter: the attempt does not count; it is re-queued (the participant runs it next)."""
+    t = trial_by_uid(session, uid)
+    if t is None:
+        raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
+    if t.status == "invalidated":
+        return t
+    if t.status == "pending":
+        raise conflict(("uid",), "a pending trial has nothing to invalidate")
+    was_latest = t.status in ("completed", "running")
+    t.status = "invalidated"
+    t.status_reason = reason
+    t.ended_at = t.ended_at or utcnow()
+    if was_latest and t.participant.status in ("active", "completed"):
+        if t.participant.status == "completed":
+            t.participant.status = "active"
+            t.participant.completed_at = None
+        _requeue(session, t)
+    return t
+
+
+def running_trials(session: Session) -> list[Trial]:
+    return list(session.scalars(select(Trial).where(Trial.status == "running")))
+
+
+def block_order_of(p: Participant) -> list[str]:
+    return block_order(study_config(p.study), p.williams_row)

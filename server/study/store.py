@@ -1,0 +1,183 @@
+"""`DbTrialStore`: the database implementation of server.live.seam.TrialStore.
+
+The async methods run their (short) transactions in a worker thread so the event loop never
+waits on the database; `append_samples` / `append_events` are called from the recorder's writer
+thread and are idempotent: a sample is keyed by (trial, tick), an event by (trial, hash of
+t_s + kind + detail), and a retried batch inserts nothing twice (INSERT ... ON CONFLICT DO
+NOTHING on both SQLite and PostgreSQL).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import math
+import threading
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, select
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.db.engine import make_sessionmaker
+from server.db.models import Event, Sample, Trial
+from server.live.seam import TickSample, TrialEvent, TrialSpec
+from server.study import service
+
+
+def _f(x: float) -> float:
+    return float(x)
+
+
+def _blob(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f4").reshape(-1, 2).tobytes()
+
+
+def decode_peds(blob: bytes) -> np.ndarray:
+    """A stored pedestrian blob back to a float32 (N, 2) array."""
+    return np.frombuffer(blob, dtype="<f4").reshape(-1, 2)
+
+
+def sample_row(trial_id: int, s: TickSample) -> dict[str, Any]:
+    """The `sample` table row of one tick (infinite or NaN clearance is stored as NULL)."""
+    c = float(s.nearest_clearance_m)
+    pos = np.asarray(s.ped_pos_m)
+    return {
+        "trial_id": trial_id,
+        "tick": int(s.tick),
+        "t_s": _f(s.t_s),
+        "x_m": _f(s.x_m),
+        "y_m": _f(s.y_m),
+        "theta_rad": _f(s.theta_rad),
+        "v_mps": _f(s.v_mps),
+        "omega_radps": _f(s.omega_radps),
+        "u_v_mps": _f(s.u_v_mps),
+        "u_omega_radps": _f(s.u_omega_radps),
+        "vopt_v_mps": _f(s.vopt_v_mps),
+        "vopt_omega_radps": _f(s.vopt_omega_radps),
+        "tier": str(s.tier)[:16],
+        "force_x_n": _f(s.force_x_n),
+        "force_y_n": _f(s.force_y_n),
+        "nearest_clearance_m": c if math.isfinite(c) else None,
+        "guidance_visible": bool(s.guidance_visible),
+        "n_peds": int(pos.reshape(-1, 2).shape[0]),
+        "ped_pos_f32": _blob(pos),
+        "ped_vel_f32": _blob(np.asarray(s.ped_vel_mps)),
+    }
+
+
+def event_key(e: TrialEvent) -> str:
+    """The dedup key of an event: sha256 of (t_s, kind, detail) in canonical JSON."""
+    body = json.dumps([round(float(e.t_s), 6), e.kind, e.detail], sort_keys=True, default=str)
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+class DbTrialStore:
+    """TrialStore on SQLAlchemy: `DbTrialStore(engine)` or `DbTrialStore(engine, sessionmaker)`."""
+
+    def __init__(self, engine: Engine, sessions: sessionmaker[Session] | None = None) -> None:
+        self.engine = engine
+        self.sessions = sessions or make_sessionmaker(engine)
+        self._ids: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    # ---- sync implementations (also usable from tests and the CLI)
+
+    def current_trial_sync(self, participant_token: str) -> TrialSpec | None:
+        with self.sessions() as s:
+            spec = service.current_trial(s, participant_token)
+            s.commit()
+            return spec
+
+    def participant_known_sync(self, participant_token: str) -> bool:
+        with self.sessions() as s:
+            return service.participant_known(s, participant_token)
+
+    def start_trial_sync(self, uid: str) -> None:
+        with self.sessions() as s:
+            service.start_trial(s, uid)
+            s.commit()
+
+    def finish_trial_sync(self, uid: str, metrics: dict[str, Any]) -> None:
+        with self.sessions() as s:
+            service.finish_trial(s, uid, metrics)
+            s.commit()
+
+    def interrupt_trial_sync(self, uid: str, reason: str) -> None:
+        with self.sessions() as s:
+            service.interrupt_trial(s, uid, reason)
+            s.commit()
+
+    def recover_interrupted(self, reason: str = "server restarted") -> int:
+        """Mark every running trial interrupted (startup after a crash); how many were."""
+        with self.sessions() as s:
+            uids = [t.uid for t in service.running_trials(s)]
+            for uid in uids:
+                service.interrupt_trial(s, uid, reason)
+            s.commit()
+            return len(uids)
+
+    # ---- the seam (async)
+
+    async def current_trial(self, participant_token: str) -> TrialSpec | None:
+        return await asyncio.to_thread(self.current_trial_sync, participant_token)
+
+    async def participant_known(self, participant_token: str) -> bool:
+        """The token exists and is not withdrawn or replaced (the websocket refuses others)."""
+        return await asyncio.to_thread(self.participant_known_sync, participant_token)
+
+    async def start_trial(self, uid: str) -> None:
+        await asyncio.to_thread(self.start_trial_sync, uid)
+
+    async def finish_trial(self, uid: str, metrics: dict[str, Any]) -> None:
+        await asyncio.to_thread(self.finish_trial_sync, uid, metrics)
+
+    async def interrupt_trial(self, uid: str, reason: str) -> None:
+        await asyncio.to_thread(self.interrupt_trial_sync, uid, reason)
+
+    # ---- the writer thread
+
+    def _trial_id(self, s: Session, uid: str) -> int:
+        with self._lock:
+            tid = self._ids.get(uid)
+        if tid is None:
+            tid = s.scalar(select(Trial.id).where(Trial.uid == uid))
+            if tid is None:
+                raise KeyError(f"no trial {uid!r}")
+            with self._lock:
+                self._ids[uid] = tid
+        return tid
+
+    def _insert(self, s: Session, table, rows: list[dict[str, Any]]) -> None:
+        dialect = s.get_bind().dialect.name
+        ins = pg_insert if dialect == "postgresql" else sqlite_insert
+        s.execute(ins(table).on_conflict_do_nothing(), rows)
+
+    def append_samples(self, uid: str, samples: list[TickSample]) -> None:
+        if not samples:
+            return
+        with self.sessions() as s:
+            tid = self._trial_id(s, uid)
+            self._insert(s, Sample.__table__, [sample_row(tid, x) for x in samples])
+            s.commit()
+
+    def append_events(self, uid: str, events: list[TrialEvent]) -> None:
+        if not events:
+            return
+        with self.sessions() as s:
+            tid = self._trial_id(s, uid)
+            rows = [
+                {
+                    "trial_id": tid,
+                    "t_s": float(e.t_s),
+                    "kind": e.kind[:32],
+                    "detail": json.loads(json.dumps(e.detail, default=str)),
+                    "dedup_key": event_key(e),
+                }
+                for e in events
+            ]
+            self._insert(s, Event.__table__, rows)
+            s.commit()
