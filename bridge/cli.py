@@ -38,6 +38,13 @@ CentringOpt = Annotated[
         "unless a haptic condition runs).",
     ),
 ]
+RealtimeOpt = Annotated[
+    bool,
+    typer.Option(
+        "--realtime/--no-realtime",
+        help="Ask for real-time (SCHED_FIFO) priority for the force loop; best effort.",
+    ),
+]
 DurationOpt = Annotated[
     float, typer.Option("--duration", help="Stop after this many seconds (0: run until Ctrl-C).")
 ]
@@ -54,6 +61,7 @@ def run(
     baud: BaudOpt = 1_000_000,
     dead_zone: DeadZoneOpt = 0.05,
     centring_always: CentringOpt = False,
+    realtime: RealtimeOpt = True,
     duration: DurationOpt = 0.0,
 ) -> None:
     """Connect a force joystick to the server's device channel and render its force at 1 kHz."""
@@ -70,6 +78,7 @@ def run(
             baud=baud,
             dead_zone=dead_zone,
             centring_always=centring_always,
+            realtime=realtime,
         )
         runner = BridgeRunner(opts)
     except ValueError as exc:

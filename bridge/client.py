@@ -166,9 +166,10 @@ class BridgeClient:
             for task in pending:
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await task
-            for task in done:
-                if task is not stopper and task.exception() is not None:
-                    raise task.exception()  # type: ignore[misc]
+            errors = [t.exception() for t in done if t is not stopper]
+            for exc in errors:
+                if exc is not None:
+                    raise exc
             if recv in done:
                 raise ConnectionError("server closed the device channel")
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import sys
 import threading
 import time
@@ -38,6 +39,15 @@ SMOOTH_TAU_S = 0.020
 """Time constant of the first-order filter on v_opt (one server tick is 16.7 ms)."""
 GRIP_DEBOUNCE_S = 0.030
 REOPEN_EVERY_S = 1.0
+
+
+def _try_realtime_priority(priority: int = 10) -> bool:
+    """Put the calling thread in SCHED_FIFO (Linux); False where not permitted."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError):
+        return False
+    return True
 
 
 class SetpointBox:
@@ -201,6 +211,7 @@ class ForceLoop:
         wall: Callable[[], float] = time.time,
         sleep: Callable[[float], None] = time.sleep,
         history: int = 120_000,
+        realtime: bool = False,
     ) -> None:
         self.device = device
         self.box = box
@@ -220,10 +231,14 @@ class ForceLoop:
         self.output = LoopOutput()
         self.periods_s: deque[float] = deque(maxlen=history)
         self.setpoint_ages_s: deque[float] = deque(maxlen=history)
+        self.step_s: deque[float] = deque(maxlen=history)
         self.iterations = 0
         self.zero_since_mono: float | None = 0.0
         """Monotonic time since which the rendered force has been exactly zero (None: not zero)."""
         self.error: BaseException | None = None
+        self.realtime = realtime
+        """Ask for SCHED_FIFO priority for the loop thread (best effort, needs CAP_SYS_NICE)."""
+        self.realtime_priority = False
 
     # --- one iteration -------------------------------------------------------------------
 
@@ -304,6 +319,8 @@ class ForceLoop:
 
     def run(self) -> None:
         """Loop until `stop()`; the device is left at zero force and closed whatever happens."""
+        if self.realtime:
+            self.realtime_priority = _try_realtime_priority()
         try:
             next_t = self._clock()
             last = None
@@ -313,12 +330,15 @@ class ForceLoop:
                     self.periods_s.append(t0 - last)
                 last = t0
                 self.step(t0)
+                self.step_s.append(self._clock() - t0)
                 next_t += self.period_s
                 delay = next_t - self._clock()
                 if delay > 0.0:
                     self._sleep(delay)
-                elif delay < -0.1:  # far behind (suspended?): resynchronise, do not burst
-                    next_t = self._clock()
+                else:
+                    self._sleep(0.0)  # always yield, even when late
+                    if delay < -0.1:  # far behind (suspended?): resynchronise, do not burst
+                        next_t = self._clock()
         except BaseException as exc:
             self.error = exc
             raise

@@ -32,6 +32,7 @@ class RunnerOptions:
     dead_zone: float = 0.05
     centring_always: bool = False
     loop_hz: float = 1000.0
+    realtime: bool = True
 
 
 class BridgeRunner:
@@ -59,6 +60,7 @@ class BridgeRunner:
             MappingParams(dead_zone=opts.dead_zone),
             rate_hz=opts.loop_hz,
             centring_always=opts.centring_always,
+            realtime=opts.realtime,
         )
         self.client = BridgeClient(
             self.url,

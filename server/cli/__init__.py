@@ -6,6 +6,7 @@ the commands so that `socnav --help` stays fast.
 
 from server.cli import (  # noqa: F401  (imported for their registrations)
     assist_cmd,
+    bridge_cmd,
     dev_cmd,
     render_cmd,
     serve_cmd,
