@@ -5,6 +5,7 @@ the commands so that `socnav --help` stays fast.
 """
 
 from server.cli import (  # noqa: F401  (imported for their registrations)
+    analyze_cmd,
     assist_cmd,
     bridge_cmd,
     dev_cmd,

@@ -1,0 +1,107 @@
+"""`socnav analyze`: Table I, Table II, the preference figure and summary.json from a study's data.
+
+socnav analyze --from-csv measures.csv [--rankings rankings.csv] --out DIR
+socnav analyze --study NAME --out DIR
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import typer
+
+from server.cli.app import app, print_json
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").lower() or "criterion"
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"socnav analyze: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def analyze(
+    out: Path = typer.Option(..., "--out", help="Directory for summary.json, tables, figures."),
+    from_csv: Path = typer.Option(
+        None,
+        "--from-csv",
+        help="Long-format measures CSV: participant,condition,measure,value.",
+    ),
+    rankings: Path = typer.Option(
+        None, "--rankings", help="Long-format rankings CSV: participant,criterion,condition,rank."
+    ),
+    study: str = typer.Option(None, "--study", help="Analyse a stored study (from the database)."),
+    config: Path = typer.Option(
+        None,
+        "--config",
+        help="Analysis config (.json/.toml): condition order, applicable conditions, labels.",
+    ),
+    exact: bool = typer.Option(
+        False,
+        "--exact",
+        help="Post-hoc p from the exact conditional signed-rank distribution (also with ties) "
+        "instead of R's default (exact only for n < 50 without ties or zeros).",
+    ),
+) -> None:
+    """Friedman, Kendall's W, Bonferroni-corrected Wilcoxon post-hoc tests (as R computes them)
+    and Borda counts; writes summary.json, Table I/II (HTML, CSV, LaTeX) and rank figures."""
+    from server.analysis import dataset
+    from server.analysis.borda import RankingError
+    from server.analysis.config import ConfigError, load_config
+    from server.analysis.figures import rank_distribution_figure
+    from server.analysis.measures import MeasureError
+    from server.analysis.summary import build_summary
+    from server.analysis.tables import write_tables
+
+    if study and (from_csv or rankings):
+        _fail("use either --study NAME or --from-csv FILE [--rankings FILE], not both")
+    if not study and not (from_csv or rankings):
+        _fail("give --from-csv FILE (and/or --rankings FILE) or --study NAME")
+    try:
+        if study:
+            try:
+                data = dataset.load_study(study)
+            except NotImplementedError as exc:
+                _fail(str(exc))
+            observations, entries, cfg = data.observations, data.rankings, data.config
+        else:
+            observations = dataset.read_measures_csv(from_csv) if from_csv else []
+            entries = dataset.read_rankings_csv(rankings) if rankings else []
+            cfg = None
+        if config:
+            cfg = load_config(config)
+        summary = build_summary(observations, entries, cfg, exact=exact)
+    except (dataset.DatasetError, ConfigError, MeasureError, RankingError, ValueError) as exc:
+        _fail(str(exc))
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = write_tables(summary, out)
+    for criterion, ranking in summary["rankings"].items():
+        files += rank_distribution_figure(ranking, out / f"ranks_{_slug(criterion)}")
+    preference = summary["preference_criterion"]
+    if preference:
+        files += rank_distribution_figure(
+            summary["rankings"][preference],
+            out / "preference",
+            title=f"Distribution of {summary['rankings'][preference]['label']} ranking",
+        )
+    summary["files"] = sorted(p.name for p in files)
+    summary_path = out / "summary.json"
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    print_json(
+        {
+            "out": str(out),
+            "summary": str(summary_path),
+            "files": ["summary.json", *summary["files"]],
+            "measures": {
+                name: {"n": m["n"], "p": m["friedman"]["p"], "significance": m["significance"]}
+                for name, m in summary["measures"].items()
+            },
+            "rankings": {name: r["order"] for name, r in summary["rankings"].items()},
+        }
+    )
