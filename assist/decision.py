@@ -3,11 +3,41 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from sim.state import Command
+
+
+@dataclass(frozen=True, slots=True)
+class VelocitySpace:
+    """The velocity-space picture behind one decision, for a top-down map view.
+
+    Floor frame, m/s, measured at the robot's control point `origin_m` (x, y). Row m of the
+    (M, ...) arrays is one obstacle disc (a pedestrian or a detected group, `is_group`):
+    - `apex_mps`: the cone's apex (1 - alpha) v_A + alpha v_B;
+    - `left_dir`, `right_dir`: unit directions of the cone's edges from the apex;
+    - `rel_pos_m`, `radius_m`: the disc relative to the robot and its combined radius for the
+      tier used (the cone is truncated at the disc of centre rel_pos / T, radius R / T);
+    - `horizon_s`: T.
+    `safe_mps` (S, 2) are the candidate velocities of the tier used (the safe velocity set);
+    `v_opt_mps`, `v_pref_mps`, `v_goal_mps` (2,) the chosen, operator's and goal velocities.
+    """
+
+    origin_m: tuple[float, float]
+    apex_mps: np.ndarray
+    left_dir: np.ndarray
+    right_dir: np.ndarray
+    rel_pos_m: np.ndarray
+    radius_m: np.ndarray
+    is_group: np.ndarray
+    horizon_s: float
+    safe_mps: np.ndarray
+    v_opt_mps: np.ndarray
+    v_pref_mps: np.ndarray
+    v_goal_mps: np.ndarray
+
 
 Tier = Literal["personal", "intimate", "fallback"]
 """Which constraint set the chosen v_opt satisfies: personal space from everyone, only the
@@ -26,6 +56,8 @@ class Decision:
     - `steering_bars`: (left, right) in [0, 1], how far to steer to align with v_opt.
     - `guidance_visible`: disagreement above the threshold, with hysteresis.
     - `candidates` / `safe_candidates`: how many (v, omega) samples were evaluated / kept.
+    - `velocity_space`: optional cones and safe velocity set (for the map view); None when the
+      producer does not provide them.
     """
 
     v_opt: Command
@@ -39,3 +71,38 @@ class Decision:
     guidance_visible: bool
     candidates: int
     safe_candidates: int
+    velocity_space: VelocitySpace | None = None
+
+
+def decision_to_dict(decision: Decision, velocity_space: bool = False) -> dict[str, Any]:
+    """The decision as plain JSON-able data (the `socnav assist decide --json` keys)."""
+    out: dict[str, Any] = {
+        "v_opt": [decision.v_opt.v_mps, decision.v_opt.omega_radps],
+        "u_op": [decision.u_op.v_mps, decision.u_op.omega_radps],
+        "tier": decision.tier,
+        "disagreement": decision.disagreement,
+        "force": list(decision.force),
+        "guidance_visible": decision.guidance_visible,
+        "steering_bars": list(decision.steering_bars),
+        "operator_path": np.asarray(decision.operator_path).tolist(),
+        "guidance_path": np.asarray(decision.guidance_path).tolist(),
+        "candidates": decision.candidates,
+        "safe_candidates": decision.safe_candidates,
+    }
+    vs = decision.velocity_space
+    if velocity_space and vs is not None:
+        out["velocity_space"] = {
+            "origin_m": list(vs.origin_m),
+            "apex_mps": vs.apex_mps.tolist(),
+            "left_dir": vs.left_dir.tolist(),
+            "right_dir": vs.right_dir.tolist(),
+            "rel_pos_m": vs.rel_pos_m.tolist(),
+            "radius_m": vs.radius_m.tolist(),
+            "is_group": vs.is_group.tolist(),
+            "horizon_s": vs.horizon_s,
+            "safe_mps": vs.safe_mps.tolist(),
+            "v_opt_mps": vs.v_opt_mps.tolist(),
+            "v_pref_mps": vs.v_pref_mps.tolist(),
+            "v_goal_mps": vs.v_goal_mps.tolist(),
+        }
+    return out

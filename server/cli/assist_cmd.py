@@ -1,1 +1,71 @@
-"""Placeholder: filled in by its owner."""
+"""`socnav assist ...` and `socnav bench assist`: the SA-RVO assistant from the command line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from server.cli.app import assist_app, bench_app, print_json
+
+
+@assist_app.command("decide")
+def decide(
+    scene: Path = typer.Option(..., "--scene", help="Scene JSON file (see docs/assist.md)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the decision as JSON."),
+    velocity_space: bool = typer.Option(
+        False, "--velocity-space", help="Also print the cones and the safe velocity set."
+    ),
+) -> None:
+    """One SA-RVO decision for the scene in FILE (layout, robot, goal, u_op, pedestrians)."""
+    from assist.decision import decision_to_dict
+    from assist.sarvo import Assistant
+    from assist.scene import parse_scene, scene_params, scene_state
+    from sim.layout import load_layout
+
+    try:
+        sc = parse_scene(scene.read_text(), str(scene))
+        params = scene_params(sc, str(scene))
+        layout = load_layout(sc.layout)
+        state = scene_state(sc, params)
+    except (OSError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    goal = (sc.goal.x_m, sc.goal.y_m) if sc.goal is not None else None
+    assistant = Assistant(layout, params, goal)
+    from sim.state import Command
+
+    d = assistant.decide(state, Command(sc.u_op.v_mps, sc.u_op.omega_radps))
+    out = decision_to_dict(d, velocity_space=velocity_space)
+    if json_out:
+        print_json(out)
+    else:
+        typer.echo(
+            f"v_opt = ({out['v_opt'][0]:.3f} m/s, {out['v_opt'][1]:.3f} rad/s), tier "
+            f"{out['tier']}, disagreement {out['disagreement']:.3f}, force "
+            f"({out['force'][0]:.2f}, {out['force'][1]:.2f}) N, "
+            f"{out['safe_candidates']}/{out['candidates']} candidates safe"
+        )
+
+
+@bench_app.command("assist")
+def bench_assist(
+    closed_loop: bool = typer.Option(
+        False, "--closed-loop", help="Closed-loop trials instead of decide() timings."
+    ),
+    seeds: int = typer.Option(10, "--seeds", min=1, help="Seeds per scenario (closed loop)."),
+    time_limit_s: float = typer.Option(
+        90.0, "--time-limit", min=1.0, help="Seconds per trial before it counts as a failure."
+    ),
+    repeats: int = typer.Option(400, "--repeats", min=10, help="decide() calls per case."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON (always JSON)."),
+) -> None:
+    """decide() timings at 10/50/200 pedestrians vs ORCA (pyrvo), or the closed-loop trials."""
+    if closed_loop:
+        from assist.closed_loop import run_closed_loop
+
+        print_json(run_closed_loop(seeds=seeds, time_limit_s=time_limit_s))
+    else:
+        from assist.bench import run_timing
+
+        print_json(run_timing(repeats=repeats))

@@ -1,0 +1,179 @@
+"""Reciprocal velocity obstacles, vectorised over candidates x obstacles.
+
+Velocity space is the floor's (x east, y north, m/s). The robot is represented by its control
+point and a command by the velocity of `assist.velocity_map`. For an obstacle B (a pedestrian or a group disc) at
+relative position p = p_B - p_A with combined radius R, the reciprocal velocity obstacle is
+
+    RVO_{A|B} = { v : the ray t (v - apex), t in [0, T], enters the disc |x - p| < R },
+    apex = (1 - alpha) v_A + alpha v_B,
+
+i.e. the truncated collision cone of van den Berg et al. 2008 with its apex moved to the apex.
+A candidate is unsafe only if it enters within the horizon T. When the robot is already
+inside the disc (|p| < R), a candidate is unsafe if it approaches (u . p > 0): moving away or
+tangentially is allowed, so the robot can leave a personal space it is already in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True, slots=True)
+class ConeSet:
+    """The obstacles of one tick as seen from the robot's control point.
+
+    - `rel_pos_m` (M, 2): p_B - p_A; `apex_mps` (M, 2): (1 - alpha) v_A + alpha v_B.
+    - `radius_personal_m`, `radius_intimate_m` (M,): combined radii R for the two tiers.
+    - `is_group` (M,) bool: a group disc rather than a single pedestrian.
+    - `horizon_s`: the truncation T.
+    """
+
+    rel_pos_m: np.ndarray
+    apex_mps: np.ndarray
+    radius_personal_m: np.ndarray
+    radius_intimate_m: np.ndarray
+    is_group: np.ndarray
+    horizon_s: float
+
+    @property
+    def n(self) -> int:
+        return int(self.rel_pos_m.shape[0])
+
+    def subset(self, keep: np.ndarray) -> ConeSet:
+        """Only the obstacles where `keep` is true."""
+        return ConeSet(
+            self.rel_pos_m[keep],
+            self.apex_mps[keep],
+            self.radius_personal_m[keep],
+            self.radius_intimate_m[keep],
+            self.is_group[keep],
+            self.horizon_s,
+        )
+
+
+def build_cones(
+    robot_pos_m: np.ndarray,
+    robot_vel_mps: np.ndarray,
+    obs_pos_m: np.ndarray,
+    obs_vel_mps: np.ndarray,
+    obs_radius_m: np.ndarray,
+    is_group: np.ndarray,
+    robot_radius_m: float,
+    personal_margin_m: float,
+    intimate_margin_m: float,
+    alpha: float,
+    horizon_s: float,
+) -> ConeSet:
+    """One cone per obstacle disc; radii = robot + obstacle + the band's clearance."""
+    rel = obs_pos_m - robot_pos_m[None, :]
+    apex = (1.0 - alpha) * robot_vel_mps[None, :] + alpha * obs_vel_mps
+    base = obs_radius_m + robot_radius_m
+    return ConeSet(
+        rel, apex, base + personal_margin_m, base + intimate_margin_m, is_group, horizon_s
+    )
+
+
+def reachable(cones: ConeSet, max_speed_mps: float) -> np.ndarray:
+    """Obstacles that some candidate of speed <= max_speed could enter within the horizon."""
+    dist = np.sqrt(np.einsum("ij,ij->i", cones.rel_pos_m, cones.rel_pos_m))
+    apex_speed = np.sqrt(np.einsum("ij,ij->i", cones.apex_mps, cones.apex_mps))
+    return dist - cones.radius_personal_m < cones.horizon_s * (max_speed_mps + apex_speed)
+
+
+def _pair_terms(
+    vx: np.ndarray, vy: np.ndarray, cones: ConeSet
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(a, b, pp): |u|^2, u . p (C, M) and |p|^2 (M,) with u = v - apex."""
+    ux = vx[:, None] - cones.apex_mps[None, :, 0]
+    uy = vy[:, None] - cones.apex_mps[None, :, 1]
+    px = cones.rel_pos_m[:, 0]
+    py = cones.rel_pos_m[:, 1]
+    b = ux * px
+    b += uy * py
+    ux *= ux
+    uy *= uy
+    ux += uy
+    return ux, b, px * px + py * py
+
+
+def unsafe_masks(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> tuple[np.ndarray, np.ndarray]:
+    """(unsafe_personal, unsafe_intimate): (C,) bool, inside some cone of that tier."""
+    up, ui, _ = evaluate(vx, vy, cones, want_ttc=False)
+    return up, ui
+
+
+def evaluate(
+    vx: np.ndarray, vy: np.ndarray, cones: ConeSet, want_ttc: bool | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Cone membership of C candidate velocities against M cones, in one pass.
+
+    Returns (unsafe_personal, unsafe_intimate, ttc_intimate): (C,) bools and, when `want_ttc`
+    (or None: only when every candidate is unsafe in the intimate tier), the smallest time (s)
+    to enter an intimate disc (0 if inside and approaching, inf if never; not truncated).
+
+    Membership: with s = clip(u.p / |u|^2, 0, T), the closest approach of p to the segment
+    [0, u T] is d^2 = |p|^2 - s (2 u.p - s |u|^2), compared with R^2. Requiring u.p > 0 makes
+    an obstacle the robot is already inside block only approaching candidates.
+    """
+    n_c = vx.shape[0]
+    if cones.n == 0:
+        z = np.zeros(n_c, dtype=bool)
+        return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
+    a, b, pp = _pair_terms(vx, vy, cones)
+    s = np.maximum(a, _EPS)
+    np.divide(b, s, out=s)
+    np.clip(s, 0.0, cones.horizon_s, out=s)
+    d2 = s * a  # d2 = pp - s (2 b - s a), in place
+    d2 -= b
+    d2 -= b
+    d2 *= s
+    d2 += pp[None, :]
+    approaching = b > 0.0
+    r_p2 = cones.radius_personal_m * cones.radius_personal_m
+    r_i2 = cones.radius_intimate_m * cones.radius_intimate_m
+    unsafe_p = ((d2 < r_p2[None, :]) & approaching).any(axis=1)
+    in_i = (d2 < r_i2[None, :]) & approaching
+    unsafe_i = in_i.any(axis=1)
+    if want_ttc is None:
+        want_ttc = bool(unsafe_i.all())
+    ttc = None
+    if want_ttc:
+        c = pp - r_i2
+        disc = b * b - a * c[None, :]
+        hit = approaching & (disc >= 0.0)
+        t = (b - np.sqrt(np.where(hit, disc, 0.0))) / np.maximum(a, _EPS)
+        t = np.where(hit, np.maximum(t, 0.0), np.inf)
+        ttc = t.min(axis=1)
+    return unsafe_p, unsafe_i, ttc
+
+
+def time_to_collision_s(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> np.ndarray:
+    """Smallest time (s) at which candidate velocities enter an intimate disc (C,)."""
+    ttc = evaluate(vx, vy, cones, want_ttc=True)[2]
+    assert ttc is not None
+    return ttc
+
+
+def cone_edges(cones: ConeSet, tier: str = "personal") -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (M, 2) of the left and right cone edges from the apex (for drawing).
+
+    When the robot is inside a disc the cone is a half plane: both edges are perpendicular to p.
+    """
+    radius = cones.radius_personal_m if tier == "personal" else cones.radius_intimate_m
+    p = cones.rel_pos_m
+    dist = np.maximum(np.sqrt(np.einsum("ij,ij->i", p, p)), _EPS)
+    half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
+    base = np.arctan2(p[:, 1], p[:, 0])
+    left = np.column_stack([np.cos(base + half), np.sin(base + half)])
+    right = np.column_stack([np.cos(base - half), np.sin(base - half)])
+    return left, right
+
+
+def outside_all_cones(vx: float, vy: float, cones: ConeSet, tier: str = "personal") -> bool:
+    """Exact check of one velocity against every cone of a tier (for tests and callers)."""
+    up, ui = unsafe_masks(np.array([vx]), np.array([vy]), cones)
+    return not bool((up if tier == "personal" else ui)[0])

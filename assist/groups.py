@@ -1,0 +1,160 @@
+"""Group detection from pedestrian states (SPENCER's relation rule) and group regions.
+
+A pair (i, j) is related this tick unless their distance exceeds `group_distance_m`, their
+speed difference exceeds `group_speed_diff_mps`, or (both moving faster than
+`group_heading_min_speed_mps`) their heading difference exceeds `group_heading_diff_rad`.
+Relations are smoothed over time per pair of stable pedestrian ids (an exponential moving
+average with time constant `group_smoothing_s`; a pair seen for the first time starts at its
+current value); a pair counts as related while its smoothed value is >= 0.5. Groups are the
+single-linkage clusters (connected components) of the related pairs, with >= 2 members.
+
+The group region (the authors' rule, DESIGN "Groups"): a disc at the members' centroid whose
+radius reaches the farthest member's edge, moving with the members' mean velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class GroupDiscs:
+    """Detected groups of one tick: `members` (tuple of index arrays into the pedestrians),
+    `centre_m` (G, 2), `radius_m` (G,) and `velocity_mps` (G, 2)."""
+
+    members: tuple[np.ndarray, ...]
+    centre_m: np.ndarray
+    radius_m: np.ndarray
+    velocity_mps: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.members)
+
+
+def relation_matrix(
+    pos_m: np.ndarray,
+    vel_mps: np.ndarray,
+    distance_m: float,
+    speed_diff_mps: float,
+    heading_diff_rad: float,
+    heading_min_speed_mps: float,
+) -> np.ndarray:
+    """(N, N) bool: SPENCER's instantaneous relation rule (diagonal False)."""
+    x, y = pos_m[:, 0], pos_m[:, 1]
+    dx = x[:, None] - x[None, :]
+    dy = y[:, None] - y[None, :]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    rel = dx <= distance_m * distance_m
+    vx, vy = vel_mps[:, 0], vel_mps[:, 1]
+    speed = np.sqrt(vx * vx + vy * vy)
+    rel &= np.abs(speed[:, None] - speed[None, :]) <= speed_diff_mps
+    moving = speed > heading_min_speed_mps
+    inv = 1.0 / np.where(moving, speed, 1.0)
+    ux, uy = vx * inv, vy * inv
+    cos_dh = ux[:, None] * ux[None, :] + uy[:, None] * uy[None, :]
+    heading_counts = moving[:, None] & moving[None, :]
+    rel &= ~heading_counts | (cos_dh >= np.cos(heading_diff_rad) - 1e-12)
+    np.fill_diagonal(rel, False)
+    return rel
+
+
+def connected_groups(related: np.ndarray) -> list[np.ndarray]:
+    """Single-linkage clusters with >= 2 members of a symmetric bool adjacency (N, N)."""
+    n = related.shape[0]
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    ii, jj = np.nonzero(np.triu(related, 1))
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+        ri, rj = find(i), find(j)
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    roots: dict[int, list[int]] = {}
+    for i in sorted(set(ii.tolist()) | set(jj.tolist())):
+        roots.setdefault(find(i), []).append(i)
+    return [np.array(m, dtype=np.intp) for m in roots.values() if len(m) >= 2]
+
+
+def group_discs(
+    members: list[np.ndarray], pos_m: np.ndarray, vel_mps: np.ndarray, radius_m: np.ndarray
+) -> GroupDiscs:
+    """Enclosing discs (centroid, farthest member edge) moving with the mean velocity."""
+    g = len(members)
+    if g == 0:
+        z = np.zeros((0, 2))
+        return GroupDiscs((), z, np.zeros(0), z.copy())
+    idx = np.concatenate(members)
+    label = np.repeat(np.arange(g), [m.shape[0] for m in members])
+    count = np.bincount(label, minlength=g).astype(np.float64)
+    centre = np.column_stack([np.bincount(label, pos_m[idx, k], g) / count for k in range(2)])
+    vel = np.column_stack([np.bincount(label, vel_mps[idx, k], g) / count for k in range(2)])
+    reach = np.hypot(*(pos_m[idx] - centre[label]).T) + radius_m[idx]
+    rad = np.zeros(g)
+    np.maximum.at(rad, label, reach)
+    return GroupDiscs(tuple(members), centre, rad, vel)
+
+
+class GroupTracker:
+    """Smoothed pair relations keyed by pedestrian id; call `update` once per tick."""
+
+    def __init__(
+        self,
+        distance_m: float,
+        speed_diff_mps: float,
+        heading_diff_rad: float,
+        heading_min_speed_mps: float,
+        smoothing_s: float,
+    ) -> None:
+        self._rule = (distance_m, speed_diff_mps, heading_diff_rad, heading_min_speed_mps)
+        self._tau_s = smoothing_s
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._score = np.zeros((0, 0))
+        self._t_s: float | None = None
+
+    def reset(self) -> None:
+        """Forget every relation (a new trial)."""
+        self._ids = np.zeros(0, dtype=np.int64)
+        self._score = np.zeros((0, 0))
+        self._t_s = None
+
+    def update(
+        self,
+        ids: np.ndarray,
+        pos_m: np.ndarray,
+        vel_mps: np.ndarray,
+        radius_m: np.ndarray,
+        t_s: float,
+    ) -> GroupDiscs:
+        """Smooth this tick's relations into the scores and return the current groups."""
+        n = int(ids.shape[0])
+        if n < 2:
+            self._ids, self._score, self._t_s = np.asarray(ids, np.int64), np.zeros((n, n)), t_s
+            return group_discs([], pos_m, vel_mps, radius_m)
+        now = relation_matrix(pos_m, vel_mps, *self._rule).astype(np.float64)
+        score = now.copy()
+        if self._t_s is not None and self._ids.shape[0] > 0:
+            dt = max(0.0, t_s - self._t_s)
+            gain = 1.0 - np.exp(-dt / self._tau_s) if dt > 0 else 0.0
+            order = np.argsort(self._ids)
+            sorted_ids = self._ids[order]
+            pos = np.searchsorted(sorted_ids, ids)
+            pos_c = np.minimum(pos, sorted_ids.shape[0] - 1)
+            known = sorted_ids[pos_c] == ids
+            prev_idx = order[pos_c]
+            both = known[:, None] & known[None, :]
+            prev = self._score[np.ix_(prev_idx, prev_idx)]
+            score = np.where(both, prev + gain * (now - prev), now)
+        self._ids = np.array(ids, dtype=np.int64)
+        self._score = score
+        self._t_s = t_s
+        return group_discs(connected_groups(score >= 0.5), pos_m, vel_mps, radius_m)

@@ -1,0 +1,162 @@
+"""Validated parameters of the SA-RVO assistant, each default with its source.
+
+Sources: "DESIGN" is `shared/DESIGN.md` (reference facts), "paper" the implemented paper
+(section III), "RVO" van den Berg et al. 2008 and its original sampling code, "tuned" a value
+chosen with `socnav bench assist --closed-loop` (see docs/assist.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from sim.robot import FREIGHT
+
+
+class AssistParams(BaseModel):
+    """Everything the assistant can be configured with. Unknown keys are an error."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # --- the robot (sim.robot.FREIGHT = DESIGN "Robot: Fetch Freight base") -----------------------------------
+    robot_radius_m: float = Field(FREIGHT.radius_m, gt=0, description="Footprint radius (DESIGN).")
+    v_max_mps: float = Field(
+        FREIGHT.v_forward_max_mps, gt=0, description="Forward speed limit (DESIGN, controller)."
+    )
+    v_min_mps: float = Field(
+        -FREIGHT.v_reverse_max_mps, le=0, description="Reverse speed limit (DESIGN)."
+    )
+    omega_max_radps: float = Field(
+        FREIGHT.omega_max_radps, gt=0, description="Turn-rate limit (DESIGN)."
+    )
+    accel_mps2: float = Field(
+        FREIGHT.accel_max_mps2, gt=0, description="Linear acceleration limit (DESIGN)."
+    )
+    alpha_accel_radps2: float = Field(
+        FREIGHT.alpha_max_radps2, gt=0, description="Angular accel. limit (DESIGN)."
+    )
+    control_point_offset_m: float = Field(
+        0.2, gt=0, description="Control point ahead of the axle (DESIGN, authors' code)."
+    )
+
+    velocity_lookahead_s: float = Field(
+        1.0,
+        ge=0,
+        description="A command's 2D velocity is its control point's mean velocity over this "
+        "much of its arc (0 = the instantaneous control-point map; see assist.velocity_map).",
+    )
+
+    # --- candidates (DESIGN: the authors' ~600 samples) --------------------------------------
+    n_speeds: int = Field(10, ge=2, description="Forward-speed samples in [v_min, v_max].")
+    n_omegas: int = Field(61, ge=3, description="Turn-rate samples in [-omega_max, omega_max].")
+
+    # --- static pre-filter (DESIGN: 2 s in 0.2 s steps against the map) ----------------------
+    static_horizon_s: float = Field(2.0, gt=0, description="Rollout horizon (DESIGN).")
+    static_step_s: float = Field(0.2, gt=0, description="Rollout step (DESIGN).")
+    static_margin_m: float = Field(
+        0.05, ge=0, description="Clearance kept from walls and tables beyond the radius (tuned)."
+    )
+
+    # --- velocity obstacles (DESIGN "RVO and SA-RVO", "Proxemics") ---------------------------
+    alpha: float = Field(
+        1.0,
+        ge=0,
+        le=1,
+        description="Robot's share of the avoidance: cone apex (1-alpha) v_A + alpha v_B. "
+        "1 = the robot does all of it (the authors' code, DESIGN); 0.5 = reciprocal.",
+    )
+    cone_horizon_s: float = Field(
+        3.0, gt=0, description="A candidate is unsafe only if it enters within this (DESIGN)."
+    )
+    personal_margin_m: float = Field(
+        1.2, gt=0, description="Personal-space clearance, edge to edge (Hall 1966, DESIGN)."
+    )
+    intimate_margin_m: float = Field(
+        0.45, gt=0, description="Intimate-space clearance, edge to edge (Hall 1966, DESIGN)."
+    )
+    fallback_safety: float = Field(
+        7.5, ge=0, description="Penalty factor safety / time_to_collision (RVO code, DESIGN)."
+    )
+
+    # --- objective (paper eq. 2) --------------------------------------------------------------
+    objective_space: Literal["command", "velocity"] = Field(
+        "command",
+        description="Where |v - .|^2 is measured: 'velocity' = the 2D velocity of the cones "
+        "(paper); 'command' = normalised joystick axes (v/v_max, w/w_max), where near-equal "
+        "2D velocities of slow commands with opposite turns are told apart (no chattering) "
+        "and G1 is proportional to |F|^2.",
+    )
+    w1: float = Field(1.0, ge=0, description="Weight of |v - v_pref|^2 (operator intent).")
+    w2: float = Field(0.5, ge=0, description="Weight of |v - v_opt(t-1)|^2 (smoothness, tuned).")
+    w2_form: Literal["correction", "paper"] = Field(
+        "correction",
+        description="'paper': G2 = |v - v_opt(t-1)|^2 (eq. 2). 'correction': G2 = |(v - "
+        "v_pref) - (v_opt(t-1) - v_pref(t-1))|^2, smoothing the correction that the cues "
+        "render; identical while u_op is steady, and no lag (no force) in free space.",
+    )
+    w3: float = Field(0.3, ge=0, description="Weight of |v - v_goal|^2 (goal, tuned).")
+    goal_lookahead_m: float = Field(
+        1.5, gt=0, description="v_goal points at the shortest path this far ahead (tuned)."
+    )
+    goal_path_clearance_m: float = Field(
+        0.45, ge=0, description="Clearance of the shortest path from walls and tables (tuned)."
+    )
+
+    # --- groups (DESIGN "Groups": SPENCER's relation rule) ------------------------------------
+    group_distance_m: float = Field(3.0, gt=0, description="Max member distance (SPENCER).")
+    group_speed_diff_mps: float = Field(1.0, gt=0, description="Max speed difference (SPENCER).")
+    group_heading_diff_rad: float = Field(
+        math.pi / 4, gt=0, description="Max heading difference (SPENCER)."
+    )
+    group_heading_min_speed_mps: float = Field(
+        0.1, ge=0, description="Headings only count above this speed (SPENCER)."
+    )
+    group_smoothing_s: float = Field(
+        0.5, gt=0, description="Time constant of the relation smoothing (tuned)."
+    )
+
+    # --- haptics (paper eq. 3, DESIGN "Haptics: Novint Falcon") ------------------------------
+    kp_n: float = Field(
+        6.0, ge=0, description="Kp: N per unit of normalised command error (v/v_max, w/w_max)."
+    )
+    force_max_n: float = Field(
+        3.5, gt=0, description="|F| clamp by scaling (DESIGN: 3-4 N continuous guidance)."
+    )
+
+    # --- visual guidance (paper III-C) --------------------------------------------------------
+    guidance_threshold: float = Field(
+        0.15, ge=0, description="Show guidance above this normalised disagreement (tuned)."
+    )
+    guidance_hysteresis: float = Field(
+        0.05, ge=0, description="Hide only below threshold - hysteresis (tuned)."
+    )
+    path_horizon_s: float = Field(3.0, gt=0, description="operator/guidance path length (s).")
+    path_step_s: float = Field(0.1, gt=0, description="Time between path points (s).")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> AssistParams:
+        if self.intimate_margin_m > self.personal_margin_m:
+            raise ValueError("intimate_margin_m must not exceed personal_margin_m")
+        if self.static_step_s > self.static_horizon_s:
+            raise ValueError("static_step_s must not exceed static_horizon_s")
+        if self.path_step_s > self.path_horizon_s:
+            raise ValueError("path_step_s must not exceed path_horizon_s")
+        if self.guidance_hysteresis > self.guidance_threshold:
+            raise ValueError("guidance_hysteresis must not exceed guidance_threshold")
+        return self
+
+    @property
+    def n_grid_candidates(self) -> int:
+        """Samples of the (v, omega) grid; the operator's command and two more are added."""
+        return self.n_speeds * self.n_omegas
+
+
+def parse_params(data: dict[str, Any] | None, source: str = "params") -> AssistParams:
+    """Validate a parameter mapping; the error names the source and the offending field."""
+    try:
+        return AssistParams.model_validate(data or {})
+    except ValidationError as exc:
+        fields = ", ".join(".".join(str(p) for p in e["loc"]) or "<root>" for e in exc.errors())
+        raise ValueError(f"{source}: invalid assistant parameters ({fields}): {exc}") from exc

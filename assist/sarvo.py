@@ -1,0 +1,322 @@
+"""SA-RVO (paper III-A): the socially-aware assistant's facade.
+
+    assistant = Assistant(load_layout("hall-a"))            # per layout, params validated
+    decision = assistant.decide(world_state, u_op)           # -> assist.decision.Decision
+
+Every tick: (1) candidates = a (v, omega) grid over the command range plus the operator's
+command, the previous v_opt and a stop; (2) the static pre-filter drops those that hit a wall
+or table within 2 s; (3) pedestrians and detected groups become reciprocal velocity obstacles
+with personal-space and intimate-space radii; (4) the tier is the strictest constraint set that
+some candidate satisfies (personal, then intimate, then fallback with the RVO time-to-collision
+penalty); (5) v_opt minimises paper eq. 2 over that tier's candidates; (6) the guidance cues
+(force, paths, bars, visibility) are derived from v_opt. The assistant keeps the previous
+decision (for w2 and the display hysteresis) and the group tracker; `reset` starts a new trial.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from assist import cones as cn
+from assist.decision import Decision, Tier, VelocitySpace
+from assist.goal import GoalGuide
+from assist.groups import GroupDiscs, GroupTracker
+from assist.guidance import disagreement, guidance_path, guidance_visible, operator_path
+from assist.guidance import steering_bars as bars_for
+from assist.haptic import haptic_force
+from assist.params import AssistParams
+from assist.static_filter import StaticFilter
+from assist.velocity_map import VelocityMap, to_world
+from sim.geometry import distance_field
+from sim.layout import Layout
+from sim.state import Command, WorldState
+
+N_EXTRA = 3
+"""Candidates added to the grid each tick: u_op, the previous v_opt, stop."""
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+class Assistant:
+    """SA-RVO for one layout. Not thread-safe; one instance per live session."""
+
+    def __init__(
+        self,
+        layout: Layout,
+        params: AssistParams | None = None,
+        goal_xy: tuple[float, float] | None = None,
+    ) -> None:
+        p = params if params is not None else AssistParams()
+        self.params = p
+        self.layout = layout
+        self._sdf = distance_field(layout)
+        self._static = StaticFilter(
+            self._sdf.distance_m,
+            p.robot_radius_m,
+            p.static_horizon_s,
+            p.static_step_s,
+            p.accel_mps2,
+            p.alpha_accel_radps2,
+        )
+        self.velocity_map = VelocityMap(
+            p.control_point_offset_m,
+            p.velocity_lookahead_s,
+            p.v_min_mps,
+            p.v_max_mps,
+            p.omega_max_radps,
+        )
+        gv, gw = np.meshgrid(
+            np.linspace(p.v_min_mps, p.v_max_mps, p.n_speeds),
+            np.linspace(-p.omega_max_radps, p.omega_max_radps, p.n_omegas),
+            indexing="ij",
+        )
+        n = gv.size + N_EXTRA
+        self._cand_v = np.empty(n)
+        self._cand_w = np.empty(n)
+        self._cand_v[:-N_EXTRA] = gv.ravel()
+        self._cand_w[:-N_EXTRA] = gw.ravel()
+        self._cand_v[-1] = self._cand_w[-1] = 0.0
+        self._loc_x = np.empty(n)
+        self._loc_y = np.empty(n)
+        self._loc_x[:-N_EXTRA], self._loc_y[:-N_EXTRA] = self.velocity_map.local(
+            self._cand_v[:-N_EXTRA], self._cand_w[:-N_EXTRA]
+        )
+        ns, nw = p.n_speeds, p.n_omegas
+        self._speeds = np.concatenate([gv[:, 0], np.zeros(N_EXTRA)])
+        self._omegas = np.concatenate([gw[0, :], np.zeros(N_EXTRA)])
+        grid = np.arange(ns * nw)
+        self._v_idx = np.concatenate([grid // nw, ns + np.arange(N_EXTRA)])
+        self._w_idx = np.concatenate([grid % nw, nw + np.arange(N_EXTRA)])
+        self._max_speed = float(
+            np.sqrt(self._loc_x[:-N_EXTRA] ** 2 + self._loc_y[:-N_EXTRA] ** 2).max()
+        )
+        self._groups = GroupTracker(
+            p.group_distance_m,
+            p.group_speed_diff_mps,
+            p.group_heading_diff_rad,
+            p.group_heading_min_speed_mps,
+            p.group_smoothing_s,
+        )
+        goal = goal_xy if goal_xy is not None else (layout.goal.x_m, layout.goal.y_m)
+        self._goal = self._make_goal(goal)
+        self.previous: Decision | None = None
+        self.last_groups: GroupDiscs | None = None
+
+    def _make_goal(self, goal_xy: tuple[float, float]) -> GoalGuide:
+        p = self.params
+        return GoalGuide(
+            self.layout, goal_xy, p.v_max_mps, p.goal_lookahead_m, p.goal_path_clearance_m
+        )
+
+    @property
+    def n_candidates(self) -> int:
+        return int(self._cand_v.shape[0])
+
+    def reset(self, goal_xy: tuple[float, float] | None = None) -> None:
+        """Start a new trial: forget the previous decision and the group relations."""
+        self.previous = None
+        self.last_groups = None
+        self._groups.reset()
+        if goal_xy is not None:
+            self._goal = self._make_goal(goal_xy)
+        else:
+            self._goal = self._make_goal(tuple(self._goal.goal_xy.tolist()))
+
+    def clamp(self, u: Command) -> Command:
+        """The command within the velocity limits (non-finite -> stop)."""
+        p = self.params
+        v, w = float(u.v_mps), float(u.omega_radps)
+        if not (np.isfinite(v) and np.isfinite(w)):
+            return Command(0.0, 0.0)
+        v = min(max(v, p.v_min_mps), p.v_max_mps)
+        w = min(max(w, -p.omega_max_radps), p.omega_max_radps)
+        return Command(v, w)
+
+    def _objective(
+        self,
+        idx: np.ndarray,
+        vx: np.ndarray,
+        vy: np.ndarray,
+        u: Command,
+        th: float,
+        goal_v: np.ndarray,
+    ) -> np.ndarray:
+        """w1 G1 + w2 G2 + w3 G3 for the candidates `idx` (their 2D velocities vx, vy)."""
+        p = self.params
+        prev = self.previous
+        if p.objective_space == "command":
+            # normalised joystick axes: the metric of the operator's intent and of the force
+            sv, sw = 1.0 / p.v_max_mps, 1.0 / p.omega_max_radps
+            cv = self._cand_v[idx] * sv
+            cw = self._cand_w[idx] * sw
+            g = self.velocity_map.command_for(float(goal_v[0]), float(goal_v[1]), th)
+            targets = [(p.w1, u.v_mps * sv, u.omega_radps * sw)]
+            if prev is not None and p.w2 > 0:
+                o = prev.v_opt
+                if p.w2_form == "correction":
+                    o = Command(
+                        u.v_mps + o.v_mps - prev.u_op.v_mps,
+                        u.omega_radps + o.omega_radps - prev.u_op.omega_radps,
+                    )
+                targets.append((p.w2, o.v_mps * sv, o.omega_radps * sw))
+            if p.w3 > 0:
+                targets.append((p.w3, g[0] * sv, g[1] * sw))
+            a, b = cv, cw
+        else:
+
+            def world(c: Command) -> tuple[float, float]:
+                x, y = self.velocity_map.world(c.v_mps, c.omega_radps, th)
+                return float(x), float(y)
+
+            targets = [(p.w1, *world(u))]
+            if prev is not None and p.w2 > 0:
+                ox, oy = world(prev.v_opt)
+                if p.w2_form == "correction":
+                    px, py = world(prev.u_op)
+                    ux, uy = world(u)
+                    ox, oy = ux + ox - px, uy + oy - py
+                targets.append((p.w2, ox, oy))
+            if p.w3 > 0:
+                targets.append((p.w3, float(goal_v[0]), float(goal_v[1])))
+            a, b = vx, vy
+        cost = np.zeros(a.shape[0])
+        for w, ta, tb in targets:
+            cost += w * ((a - ta) ** 2 + (b - tb) ** 2)
+        return cost
+
+    def decide(
+        self, state: WorldState, u_op: Command, goal_xy: tuple[float, float] | None = None
+    ) -> Decision:
+        """One SA-RVO decision for the operator's command `u_op` in `state`."""
+        p = self.params
+        if goal_xy is not None and (
+            abs(goal_xy[0] - self._goal.goal_xy[0]) > 1e-9
+            or abs(goal_xy[1] - self._goal.goal_xy[1]) > 1e-9
+        ):
+            self._goal = self._make_goal(goal_xy)
+        r = state.robot
+        pose = (r.x_m, r.y_m, r.theta_rad)
+        th = r.theta_rad
+        u = self.clamp(u_op)
+        prev = self.previous.v_opt if self.previous is not None else u
+
+        cv, cw = self._cand_v, self._cand_w
+        cv[-3], cw[-3] = u.v_mps, u.omega_radps
+        cv[-2], cw[-2] = prev.v_mps, prev.omega_radps
+        lx, ly = self._loc_x, self._loc_y
+        ex, ey = self.velocity_map.local(cv[-3:-1], cw[-3:-1])
+        lx[-3:-1], ly[-3:-1] = ex, ey
+        lx[-1] = ly[-1] = 0.0
+
+        # (2) static pre-filter
+        self._speeds[-N_EXTRA:] = cv[-N_EXTRA:]
+        self._omegas[-N_EXTRA:] = cw[-N_EXTRA:]
+        clearance = self._static.clearance_m(
+            pose, (r.v_mps, r.omega_radps), self._speeds, self._omegas, self._v_idx, self._w_idx
+        )
+        static_ok = self._static.safe_mask(clearance, p.static_margin_m)
+        idx = np.flatnonzero(static_ok)
+        vx, vy = to_world(lx[idx], ly[idx], th)
+
+        # (3) cones of pedestrians and groups, seen from the control point
+        d = p.control_point_offset_m
+        origin = np.array([r.x_m + d * np.cos(th), r.y_m + d * np.sin(th)])
+        ax, ay = self.velocity_map.world(r.v_mps, r.omega_radps, th)
+        robot_vel = np.array([float(ax), float(ay)])
+        groups = self._groups.update(
+            state.ped_ids, state.ped_pos_m, state.ped_vel_mps, state.ped_radius_m, state.t_s
+        )
+        self.last_groups = groups
+        if groups.n:
+            obs_pos = np.vstack([state.ped_pos_m, groups.centre_m])
+            obs_vel = np.vstack([state.ped_vel_mps, groups.velocity_mps])
+            obs_rad = np.concatenate([state.ped_radius_m, groups.radius_m])
+            is_group = np.concatenate(
+                [np.zeros(state.n_pedestrians, bool), np.ones(groups.n, bool)]
+            )
+        else:
+            obs_pos, obs_vel = state.ped_pos_m, state.ped_vel_mps
+            obs_rad, is_group = state.ped_radius_m, np.zeros(state.n_pedestrians, bool)
+        all_cones = cn.build_cones(
+            origin,
+            robot_vel,
+            obs_pos,
+            obs_vel,
+            obs_rad,
+            is_group,
+            p.robot_radius_m,
+            p.personal_margin_m,
+            p.intimate_margin_m,
+            p.alpha,
+            p.cone_horizon_s,
+        )
+        active = all_cones.subset(cn.reachable(all_cones, self._max_speed))
+        unsafe_p, unsafe_i, ttc = cn.evaluate(vx, vy, active)
+
+        # (5) objective, paper eq. 2
+        vpx, vpy = to_world(lx[-3], ly[-3], th)
+        goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
+        cost = self._objective(idx, vx, vy, u, th, goal_v)
+
+        # (4) tiers
+        tier: Tier
+        safe_p = ~unsafe_p
+        if safe_p.any():
+            tier, allowed = "personal", safe_p
+            k = int(np.argmin(np.where(allowed, cost, np.inf)))
+        else:
+            safe_i = ~unsafe_i
+            if safe_i.any():
+                tier, allowed = "intimate", safe_i
+                k = int(np.argmin(np.where(allowed, cost, np.inf)))
+            else:
+                tier, allowed = "fallback", np.ones(idx.shape[0], bool)
+                assert ttc is not None
+                penalty = p.fallback_safety / np.maximum(ttc, 1e-3)
+                k = int(np.argmin(cost + penalty))
+        chosen = int(idx[k])
+        v_opt = Command(float(cv[chosen]), float(cw[chosen]))
+
+        # (6) cues
+        dis = disagreement(u, v_opt, p.v_max_mps, p.omega_max_radps)
+        visible = guidance_visible(
+            self.previous.guidance_visible if self.previous is not None else False,
+            dis,
+            p.guidance_threshold,
+            p.guidance_hysteresis,
+        )
+        radius = all_cones.radius_intimate_m if tier != "personal" else all_cones.radius_personal_m
+        left, right = cn.cone_edges(all_cones, "intimate" if tier != "personal" else "personal")
+        space = VelocitySpace(
+            origin_m=(float(origin[0]), float(origin[1])),
+            apex_mps=_readonly(all_cones.apex_mps),
+            left_dir=_readonly(left),
+            right_dir=_readonly(right),
+            rel_pos_m=_readonly(all_cones.rel_pos_m),
+            radius_m=_readonly(radius),
+            is_group=_readonly(all_cones.is_group),
+            horizon_s=p.cone_horizon_s,
+            safe_mps=_readonly(np.column_stack([vx[allowed], vy[allowed]])),
+            v_opt_mps=_readonly(np.array([vx[k], vy[k]])),
+            v_pref_mps=_readonly(np.array([float(vpx), float(vpy)])),
+            v_goal_mps=_readonly(np.asarray(goal_v, dtype=np.float64)),
+        )
+        decision = Decision(
+            v_opt=v_opt,
+            u_op=u,
+            tier=tier,
+            disagreement=dis,
+            force=haptic_force(v_opt, u, p.kp_n, p.force_max_n, p.v_max_mps, p.omega_max_radps),
+            operator_path=operator_path(pose, u, p.path_horizon_s, p.path_step_s),
+            guidance_path=guidance_path(pose, v_opt, p.path_horizon_s, p.path_step_s),
+            steering_bars=bars_for(u, v_opt, p.omega_max_radps),
+            guidance_visible=visible,
+            candidates=self.n_candidates,
+            safe_candidates=int(np.count_nonzero(allowed)),
+            velocity_space=space,
+        )
+        self.previous = decision
+        return decision
