@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import importlib
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
-from server.settings import Settings, get_settings
-
-WEB_DIR = Path(__file__).resolve().parents[1] / "web"
+from server.settings import WEB_DIR, Settings, get_settings
 
 ROUTER_MODULES = (
     "server.api.participant",

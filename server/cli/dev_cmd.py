@@ -29,11 +29,9 @@ def ensure_chromium() -> None:
     typer.echo("socnav test: installing Debian's chromium for the browser tests", err=True)
     env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
     subprocess.run(["apt-get", "update", "-qq"], check=False, env=env)
-    subprocess.run(
-        ["apt-get", "install", "-y", "-qq", "--no-install-recommends", "chromium", "fonts-dejavu-core"],
-        check=True,
-        env=env,
-    )
+    packages = ["chromium", "fonts-dejavu-core"]
+    install = ["apt-get", "install", "-y", "-qq", "--no-install-recommends", *packages]
+    subprocess.run(install, check=True, env=env)
 
 
 @app.command()
@@ -63,8 +61,12 @@ def lock() -> None:
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
         pip = str(venv / "bin" / "pip")
         subprocess.run([pip, "install", "-q", f"{ROOT}[dev,bench]"], check=True)
-        frozen = subprocess.run([pip, "freeze", "--exclude", "socnav-assist"], check=True,
-                                capture_output=True, text=True).stdout
+        frozen = subprocess.run(
+            [pip, "freeze", "--exclude", "socnav-assist"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
     header = (
         "# Locked dependencies of socnav-assist (runtime + dev + bench extras), installed by"
         " ./socnav.\n# Regenerate: ./socnav lock (a fresh venv from pyproject.toml, then pip"

@@ -1,19 +1,91 @@
 """`socnav serve`: migrate the database, seed the demo study, run the web server."""
 
+from __future__ import annotations
+
 import typer
 
-from server.cli.app import app
+from server.cli.app import app, bench_app, print_json
+
+
+def prepare(settings) -> tuple[object, list[str]]:
+    """Migrate the database to head and seed the demo study (idempotent).
+
+    Returns the demo login and the links of the demo study's participants who can still take
+    part (one is enrolled when there is none, so a new user has a link to open at once).
+    """
+    from sqlalchemy import select
+
+    from server.db.engine import make_engine, make_sessionmaker, upgrade
+    from server.db.models import Participant, Study
+    from server.study import audit, service
+    from server.study.seed import seed_demo
+
+    upgrade(settings.database_url)
+    engine = make_engine(settings.database_url)
+    try:
+        sessions = make_sessionmaker(engine)
+        info = seed_demo(sessions, settings.secret_key)
+        with sessions() as db:
+            open_ = [
+                p
+                for p in db.scalars(
+                    select(Participant).where(Participant.study_id == info.study_id)
+                )
+                if p.status in ("enrolled", "active")
+            ]
+            if not open_:
+                p = service.enrol(db, db.get(Study, info.study_id))
+                audit.append(db, "system:seed", "participant_enrol", f"participant:{p.id}")
+                db.commit()
+                open_ = [p]
+            return info, [f"/p/{p.token}" for p in open_[:3]]
+    finally:
+        engine.dispose()
 
 
 @app.command()
 def serve(
-    host: str = typer.Option(None, help="Interface to bind (default from settings: 127.0.0.1)."),
-    port: int = typer.Option(None, help="TCP port (default from settings: 8000)."),
+    host: str = typer.Option(None, help="Interface to bind (default: SOCNAV_HOST or 127.0.0.1)."),
+    port: int = typer.Option(None, help="TCP port (default: SOCNAV_PORT or 8000)."),
+    shards: int = typer.Option(None, help="Worker processes running sessions (default: 2)."),
 ) -> None:
-    """Migrate the database, seed the demo study and serve the app."""
+    """Migrate the database, seed the demo study, and serve the app; prints the URLs."""
     import uvicorn
 
-    host = host or "127.0.0.1"
-    port = port or 8000
-    typer.echo(f"socnav-assist on http://{host}:{port}/")
-    uvicorn.run("server.placeholder:app", host=host, port=port, log_level="info")
+    from server.app import create_app
+    from server.settings import Settings
+
+    overrides = {k: v for k, v in {"host": host, "port": port, "live_shards": shards}.items() if v}
+    settings = Settings(**overrides)
+    info, links = prepare(settings)
+    base = settings.public_url or f"http://{settings.host}:{settings.port}"
+    typer.echo(f"socnav-assist serving on {base}/  (database: {settings.database_url})")
+    typer.echo(f"  admin dashboard:  {base}/admin/   login {info.username} / {info.password}")
+    for link in links:
+        typer.echo(f"  participant:      {base}{link}")
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="warning",
+        ws_per_message_deflate=False,
+    )
+
+
+@bench_app.command("stream")
+def bench_stream(
+    sessions: str = typer.Option("1,4,8", help="Comma-separated numbers of concurrent sessions."),
+    seconds: float = typer.Option(20.0, help="Measured seconds per case (at least 20 for checks)."),
+    shards: int = typer.Option(2, help="Server worker processes."),
+    as_json: bool = typer.Option(True, "--json/--no-json", help="Print one JSON object."),
+) -> None:
+    """Serve on a free loopback port and stream to N headless sessions per case.
+
+    Each session is a real websocket client in its own process: it decodes every frame, acks
+    it and sends commands at 30 Hz. Prints {"cases": [...]} with fps_min, frame_age_ms_p99,
+    input_latency_ms_p50/p99, tick_lag_ms_p99 and the server's cpu_percent.
+    """
+    from server.live.streambench import run_stream_bench
+
+    counts = [int(x) for x in sessions.split(",") if x.strip()]
+    print_json(run_stream_bench(counts, seconds, shards))

@@ -1,0 +1,265 @@
+"""Real clients for tests and `socnav bench stream`: a server process and headless sessions.
+
+`ServerProcess` runs `socnav serve` on a free loopback port against its own database.
+`Experimenter` logs in to the admin API (the demo login) and enrols participants.
+`HeadlessSession` is a real websocket client of `/ws/session/{token}`: it decodes every frame,
+acknowledges it, sends commands at 30 Hz and measures frame rate, frame age and input latency.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from server.live.protocol import unpack_frame_header
+
+DEFAULT_SECRET = "loadtest-secret-key"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServerProcess:
+    """`socnav serve` in a child process; a context manager. SIGKILL-able for fault tests."""
+
+    def __init__(
+        self,
+        database_url: str | None = None,
+        shards: int = 2,
+        env: dict[str, str] | None = None,
+        secret_key: str = DEFAULT_SECRET,
+        port: int | None = None,
+    ) -> None:
+        self._tmp = tempfile.TemporaryDirectory(prefix="socnav-")
+        self.database_url = database_url or f"sqlite:///{Path(self._tmp.name) / 'socnav.db'}"
+        self.port = port or free_port()
+        self.base_url = f"http://127.0.0.1:{self.port}"
+        self.secret_key = secret_key
+        self.shards = shards
+        self.extra_env = env or {}
+        self.proc: subprocess.Popen | None = None
+        self.log_path = Path(self._tmp.name) / "server.log"
+
+    def start(self, timeout_s: float = 60.0) -> ServerProcess:
+        env = {
+            **os.environ,
+            "DATABASE_URL": self.database_url,
+            "SOCNAV_SECRET_KEY": self.secret_key,
+            "SOCNAV_LIVE_SHARDS": str(self.shards),
+            **self.extra_env,
+        }
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port)]
+        self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {self.log_path.read_text()[-3000:]}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{self.base_url}/api/live/stats", timeout=1.0).status_code == 200:
+                    return self
+            time.sleep(0.2)
+        raise TimeoutError(f"server did not start: {self.log_path.read_text()[-3000:]}")
+
+    def kill(self) -> None:
+        """SIGKILL: no shutdown code runs (the crash case)."""
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait()
+            self.proc = None
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+            self.proc = None
+        if getattr(self, "_log", None):
+            self._log.close()
+
+    def stats(self) -> dict:
+        return httpx.get(f"{self.base_url}/api/live/stats", timeout=5.0).json()
+
+    def __enter__(self) -> ServerProcess:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+        self._tmp.cleanup()
+
+
+class Experimenter:
+    """The admin API as the demo experimenter (cookie session + CSRF header)."""
+
+    def __init__(self, base_url: str, secret_key: str = DEFAULT_SECRET) -> None:
+        from server.study.seed import DEMO_USERNAME, demo_password
+
+        self.http = httpx.Client(base_url=base_url, timeout=30.0)
+        r = self.http.post(
+            "/api/admin/login",
+            json={"username": DEMO_USERNAME, "password": demo_password(secret_key)},
+        )
+        r.raise_for_status()
+        self.csrf = r.json()["csrf_token"]
+
+    def post(self, path: str, body: dict | None = None) -> httpx.Response:
+        r = self.http.post(path, json=body or {}, headers={"X-CSRF-Token": self.csrf})
+        r.raise_for_status()
+        return r
+
+    def demo_study_id(self) -> int:
+        from server.study.seed import DEMO_STUDY_NAME
+
+        studies = self.http.get("/api/admin/studies").json()
+        return next(s["id"] for s in studies if s["name"] == DEMO_STUDY_NAME)
+
+    def enrol(self, study_id: int | None = None) -> str:
+        """Enrol a participant; their access token."""
+        sid = study_id if study_id is not None else self.demo_study_id()
+        return self.post(f"/api/admin/studies/{sid}/participants").json()["token"]
+
+
+def walk_to_first_hall_trial(base_url: str, token: str, timeout_s: float = 60.0) -> dict:
+    """Consent (HTTP), then end the familiarization drive (websocket `ready`): the participant
+    is at learning trial 1, in a hall with people. Returns that trial's `trial` message."""
+    import websockets
+
+    with httpx.Client(base_url=base_url, timeout=30.0) as http:
+        r = http.post(f"/api/p/{token}/consent", json={"agree": True, "submission_id": "c1"})
+        r.raise_for_status()
+
+    async def walk() -> dict:
+        url = base_url.replace("http://", "ws://") + f"/ws/session/{token}"
+        async with websockets.connect(url, max_size=2**22, compression=None) as ws:
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    msg = await ws.recv()
+                    if isinstance(msg, bytes):
+                        seq = unpack_frame_header(msg)[0]
+                        await ws.send(json.dumps({"type": "ack", "seq": seq}))
+                        continue
+                    obj = json.loads(msg)
+                    if obj.get("type") != "trial" or obj.get("status") != "ready":
+                        continue
+                    if obj.get("phase") == "familiarization":
+                        await ws.send(json.dumps({"type": "ready"}))
+                    else:
+                        return obj
+
+    return asyncio.run(walk())
+
+
+@dataclass
+class SessionStats:
+    frames: int = 0
+    first_frame_s: float | None = None
+    last_frame_s: float | None = None
+    frame_age_ms: list[float] = field(default_factory=list)
+    input_latency_ms: list[float] = field(default_factory=list)
+    telemetry: list[dict] = field(default_factory=list)
+    messages: list[dict] = field(default_factory=list)
+
+    def fps(self) -> float:
+        if self.frames < 2 or self.first_frame_s is None or self.last_frame_s is None:
+            return 0.0
+        return (self.frames - 1) / (self.last_frame_s - self.first_frame_s)
+
+
+class HeadlessSession:
+    """A participant's page without the page: decode, ack, command at 30 Hz, measure."""
+
+    def __init__(self, base_url: str, token: str, decode: bool = True, ack: bool = True) -> None:
+        self.url = base_url.replace("http://", "ws://") + f"/ws/session/{token}"
+        self.decode = decode
+        self.ack = ack
+        self.stats = SessionStats()
+        self.x = 0.0
+        self.y = 0.0
+        self._seq = 0
+        self._sent: dict[int, float] = {}
+        self._applied = -1
+        self.ws = None
+
+    async def run(self, seconds: float, start: bool = True, command_hz: float = 30.0) -> None:
+        import websockets
+
+        from server.live.jpeg import decode_jpeg
+
+        async with websockets.connect(self.url, max_size=2**22, compression=None) as ws:
+            self.ws = ws
+            if start:
+                await ws.send(json.dumps({"type": "start"}))
+            sender = asyncio.create_task(self._send_commands(ws, command_hz))
+            end = time.monotonic() + seconds
+            try:
+                while time.monotonic() < end:
+                    try:
+                        msg = await asyncio.wait_for(ws.recv(), timeout=end - time.monotonic())
+                    except TimeoutError:
+                        break
+                    if isinstance(msg, str):
+                        obj = json.loads(msg)
+                        if obj.get("type") == "telemetry":
+                            self.stats.telemetry.append(obj)
+                        else:
+                            self.stats.messages.append(obj)
+                            if (
+                                obj.get("type") == "trial"
+                                and obj.get("status") == "ready"
+                                and start
+                            ):
+                                await ws.send(json.dumps({"type": "start"}))
+                        continue
+                    seq, _sim_t, sent_s, cmd_seq = unpack_frame_header(msg)
+                    if self.decode:
+                        decode_jpeg(msg[28:])
+                    now_wall, now = time.time(), time.monotonic()
+                    st = self.stats
+                    st.frames += 1
+                    st.first_frame_s = st.first_frame_s or now
+                    st.last_frame_s = now
+                    st.frame_age_ms.append((now_wall - sent_s) * 1000.0)
+                    if cmd_seq > self._applied:
+                        for s in range(self._applied + 1, cmd_seq + 1):
+                            t = self._sent.pop(s, None)
+                            if t is not None:
+                                st.input_latency_ms.append((now - t) * 1000.0)
+                        self._applied = cmd_seq
+                    if self.ack:
+                        await ws.send(json.dumps({"type": "ack", "seq": seq}))
+            finally:
+                sender.cancel()
+
+    async def _send_commands(self, ws, hz: float) -> None:
+        period = 1.0 / hz
+        nxt = time.monotonic()
+        while True:
+            self._seq += 1
+            self._sent[self._seq] = time.monotonic()
+            await ws.send(
+                json.dumps({"type": "command", "seq": self._seq, "x": self.x, "y": self.y})
+            )
+            nxt += period
+            await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None

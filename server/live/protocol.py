@@ -1,0 +1,121 @@
+"""The session websocket `/ws/session/{token}`: messages and the binary frame header.
+
+Client -> server: text frames, one JSON object each, with a `type`:
+- `command` {seq, x, y, sent_ms}: normalised stick axes in [-1, 1] (x forward, y left);
+  the server maps them to (v, omega) with the robot's limits. Latest wins; a command older
+  than 0.25 s counts as zero, so the robot stops when commands stop.
+- `ack` {seq}: the client has drawn frame `seq` (returns one credit).
+- `start`: the participant pressed Space / the start button (a `ready` trial starts).
+- `ready`: the participant is done with familiarization (ends that drive).
+- `sync`: the protocol step may have changed (after a questionnaire); load the current trial.
+- `ping` {t}: answered by `pong` {t, server_s}.
+
+Server -> client: binary frames (FRAME_HEADER + JPEG) and text JSON:
+- `hello` {limits, trial, frame_window}; `trial` {status, spec...} on every change;
+- `telemetry` {t_s, x_m, y_m, theta_rad, v_mps, omega_radps, trial_clock_s, status, ...} per frame;
+- `step` (go and fetch the protocol state); `error` {field, message}; `pong`.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+FRAME_MAGIC = b"SNF1"
+FRAME_HEADER = struct.Struct("<4sIddi")
+"""magic, frame seq (u32), sim time (s), server send time (Unix s), last applied command seq
+(-1 before any). Little-endian, 28 bytes, followed by the JPEG bytes."""
+
+MAX_MESSAGE_BYTES = 4096
+"""Larger text messages are refused (the session keeps running)."""
+
+
+def pack_frame_header(seq: int, sim_t_s: float, sent_s: float, cmd_seq: int) -> bytes:
+    return FRAME_HEADER.pack(FRAME_MAGIC, seq & 0xFFFFFFFF, sim_t_s, sent_s, cmd_seq)
+
+
+_SENT = struct.Struct("<d")
+_SENT_OFFSET = 16
+
+
+def stamp_send_time(frame: bytes, sent_s: float) -> bytes:
+    """The frame with its header's server send time set (done as the frame leaves)."""
+    return frame[:_SENT_OFFSET] + _SENT.pack(sent_s) + frame[_SENT_OFFSET + 8 :]
+
+
+def unpack_frame_header(data: bytes) -> tuple[int, float, float, int]:
+    """(seq, sim_t_s, sent_s, cmd_seq) of a binary frame; ValueError if it is not one."""
+    if len(data) < FRAME_HEADER.size:
+        raise ValueError("frame shorter than its header")
+    magic, seq, sim_t, sent, cmd_seq = FRAME_HEADER.unpack_from(data)
+    if magic != FRAME_MAGIC:
+        raise ValueError("bad frame magic")
+    return seq, sim_t, sent, cmd_seq
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+Unit = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+Seq = Annotated[int, Field(ge=0, le=2**31 - 1)]
+
+
+class CommandMsg(_Msg):
+    type: Literal["command"]
+    seq: Seq
+    x: Unit = Field(description="forward axis, -1 (full reverse) .. 1 (full forward)")
+    y: Unit = Field(description="turn axis, -1 (full right) .. 1 (full left)")
+    sent_ms: float = Field(default=0.0, allow_inf_nan=False)
+
+
+class AckMsg(_Msg):
+    type: Literal["ack"]
+    seq: Seq
+
+
+class PingMsg(_Msg):
+    type: Literal["ping"]
+    t: float = Field(default=0.0, allow_inf_nan=False)
+
+
+class ControlMsg(_Msg):
+    type: Literal["start", "ready", "sync"]
+
+
+ClientMessage = Annotated[CommandMsg | AckMsg | PingMsg | ControlMsg, Field(discriminator="type")]
+_TAGS = {"command", "ack", "ping", "start", "ready", "sync"}
+_ADAPTER: TypeAdapter[CommandMsg | AckMsg | PingMsg | ControlMsg] = TypeAdapter(ClientMessage)
+
+
+class MessageError(ValueError):
+    """A malformed client message; `field` names the culprit."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}" if field else message)
+        self.field = field
+        self.message = message
+
+    def as_json(self) -> dict:
+        return {"type": "error", "field": self.field, "message": self.message}
+
+
+def parse_client_message(raw: str) -> CommandMsg | AckMsg | PingMsg | ControlMsg:
+    """Validate one client text frame; raises MessageError naming the field."""
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise MessageError("", f"message larger than {MAX_MESSAGE_BYTES} bytes")
+    try:
+        return _ADAPTER.validate_json(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = [str(p) for p in err.get("loc", ())]
+        if loc and loc[0] in _TAGS:
+            loc = loc[1:]
+        kind = err.get("type", "")
+        if kind in ("union_tag_invalid", "union_tag_not_found"):
+            loc = ["type"]
+        if kind == "json_invalid":
+            raise MessageError("", "not valid JSON") from None
+        raise MessageError(".".join(loc), str(err.get("msg", "invalid"))) from None

@@ -1,0 +1,369 @@
+"""The web process's side of live sessions: shards, routing, trial lifecycle.
+
+`LiveRuntime` owns the database engine, the trial store and the shard processes. For every
+participant with a connection it keeps a `LiveSession`: which shard runs it, which trial is
+loaded, and the outboxes of the browser and device websockets. Shard messages arrive through
+`loop.add_reader` on each shard's pipe and are routed to the session's outboxes.
+
+Lifecycle of a trial: the browser connects -> the store says which trial is current -> the
+shard loads it ("ready": people walk, the robot waits) -> start press -> "running" -> goal,
+time limit or "ready" (familiarization) -> the shard flushes the samples and reports metrics ->
+`store.finish_trial` -> the next trial is loaded, or the browser is told to fetch its next
+protocol step. A dropped connection pauses the trial (robot stopped, event logged); if nobody
+reconnects within `reconnect_grace_s`, the trial is marked interrupted and offered again.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from server.live.outbox import Outbox
+from server.live.seam import TrialSpec
+from server.live.shard import shard_main
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+class ShardHandle:
+    """A shard process and the web process's end of its pipe."""
+
+    def __init__(self, index: int, config: dict[str, Any]) -> None:
+        ctx = mp.get_context("spawn")
+        self.index = index
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(
+            target=shard_main, args=(child, config), name=f"socnav-shard-{index}", daemon=True
+        )
+        self.process.start()
+        child.close()
+        self.sessions = 0
+        self.stats: dict[str, Any] = {}
+
+    def send(self, msg: tuple) -> None:
+        try:
+            self.conn.send(msg)
+        except (BrokenPipeError, OSError):
+            log.error("shard %d is gone", self.index)
+
+    def stop(self) -> None:
+        self.send(("stop",))
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.kill()
+
+
+@dataclass
+class LiveSession:
+    """One participant's live state in the web process."""
+
+    token: str
+    sid: str
+    shard: ShardHandle
+    spec: TrialSpec | None = None
+    status: str = "none"
+    browser: Outbox | None = None
+    device: Outbox | None = None
+    last_tick: dict[str, Any] = field(default_factory=dict)
+    last_telemetry: dict[str, Any] = field(default_factory=dict)
+    grip_presses: int = -1
+    grace: asyncio.TimerHandle | None = None
+    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
+    opened_at_s: float = field(default_factory=time.time)
+
+
+class LiveRuntime:
+    """All live sessions of this web process."""
+
+    def __init__(self, settings: Settings, store: Any, sessionmaker: Any, engine: Any) -> None:
+        self.settings = settings
+        self.store = store
+        self.sessionmaker = sessionmaker
+        self.engine = engine
+        self.shards: list[ShardHandle] = []
+        self.sessions: dict[str, LiveSession] = {}
+        self._by_sid: dict[str, LiveSession] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._next_sid = 0
+        self._tasks: set[asyncio.Task] = set()
+
+    def _spawn(self, coro) -> None:
+        """Run a coroutine in the background, keeping a reference until it ends."""
+        task = asyncio.ensure_future(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    @classmethod
+    def create(cls, settings: Settings) -> LiveRuntime:
+        from server.db.engine import make_engine, make_sessionmaker, upgrade
+        from server.study.store import DbTrialStore
+
+        upgrade(settings.database_url)
+        engine = make_engine(settings.database_url)
+        sessionmaker = make_sessionmaker(engine)
+        return cls(settings, DbTrialStore(engine, sessionmaker), sessionmaker, engine)
+
+    # -- process lifecycle -------------------------------------------------------------------
+    async def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        recovered = self.store.recover_interrupted()
+        if recovered:
+            log.warning(
+                "marked %d trials interrupted (they were running at the last stop)", recovered
+            )
+        s = self.settings
+        config = {
+            "tick_hz": s.tick_hz,
+            "frame_fps": s.frame_fps,
+            "jpeg_quality": s.jpeg_quality,
+            "database_url": s.database_url,
+            "frame_workers": s.frame_workers,
+        }
+        for i in range(s.live_shards):
+            shard = ShardHandle(i, config)
+            self.shards.append(shard)
+            self._loop.add_reader(shard.conn.fileno(), self._on_shard_readable, shard)
+
+    async def stop(self) -> None:
+        for sess in list(self.sessions.values()):
+            for box in (sess.browser, sess.device):
+                if box is not None:
+                    await box.close()
+        for shard in self.shards:
+            if self._loop is not None:
+                self._loop.remove_reader(shard.conn.fileno())
+            await asyncio.get_running_loop().run_in_executor(None, shard.stop)
+        self.shards.clear()
+
+    # -- sessions ---------------------------------------------------------------------------
+    def session(self, token: str) -> LiveSession:
+        """The participant's live session, placed on the least busy shard when new."""
+        sess = self.sessions.get(token)
+        if sess is None:
+            shard = min(self.shards, key=lambda s: s.sessions)
+            shard.sessions += 1
+            self._next_sid += 1
+            sess = LiveSession(token=token, sid=f"s{self._next_sid}", shard=shard)
+            self.sessions[token] = sess
+            self._by_sid[sess.sid] = sess
+        return sess
+
+    async def load_current(self, sess: LiveSession) -> None:
+        """Load the participant's current trial into the shard (or tell the page to move on)."""
+        async with sess.lock:
+            spec = await self.store.current_trial(sess.token)
+            if spec is None:
+                if sess.spec is not None:
+                    sess.shard.send(("close", sess.sid))
+                sess.spec, sess.status = None, "none"
+                self._to_browser(sess, {"type": "trial", "status": "none"})
+                self._to_browser(sess, {"type": "step"})
+                return
+            if sess.spec is not None and sess.spec.uid == spec.uid and sess.status != "finished":
+                self._to_browser(sess, self._trial_msg(sess))
+                return
+            sess.spec, sess.status = spec, "loading"
+            sess.shard.send(("open", sess.sid, spec))
+
+    def _trial_msg(self, sess: LiveSession) -> dict[str, Any]:
+        spec = sess.spec
+        msg: dict[str, Any] = {"type": "trial", "status": sess.status}
+        if spec is not None:
+            msg.update(
+                uid=spec.uid,
+                phase=spec.phase,
+                index=spec.index,
+                total=spec.total,
+                block=spec.block,
+                condition=spec.condition if spec.show_condition else None,
+                time_limit_s=spec.time_limit_s,
+            )
+        return msg
+
+    def _to_browser(self, sess: LiveSession, obj: dict[str, Any]) -> None:
+        if sess.browser is not None:
+            sess.browser.json(obj)
+
+    # -- connections ------------------------------------------------------------------------
+    async def attach_browser(self, sess: LiveSession, box: Outbox) -> None:
+        old, sess.browser = sess.browser, box
+        if old is not None:
+            await old.close()
+        self._cancel_grace(sess)
+        sess.shard.send(("viewer", sess.sid, True))
+        if sess.status == "paused":
+            sess.shard.send(("resume", sess.sid))
+            sess.status = "running"
+        await self.load_current(sess)
+
+    async def detach_browser(self, sess: LiveSession, box: Outbox) -> None:
+        if sess.browser is not box:
+            return  # replaced by a newer connection
+        sess.browser = None
+        await box.close()
+        sess.shard.send(("viewer", sess.sid, False))
+        self._dropped(sess, "browser disconnected")
+
+    async def attach_device(self, sess: LiveSession, box: Outbox) -> None:
+        old, sess.device = sess.device, box
+        if old is not None:
+            await old.close()
+
+    async def detach_device(self, sess: LiveSession, box: Outbox) -> None:
+        if sess.device is not box:
+            return
+        sess.device = None
+        await box.close()
+        if sess.status == "running":
+            sess.shard.send(("command_vw", sess.sid, 0, 0.0, 0.0))
+            self._record_event(sess, "disconnect", {"channel": "device"})
+
+    def _dropped(self, sess: LiveSession, reason: str) -> None:
+        """A browser went away: stop the robot, log it, and wait for it to come back."""
+        if sess.status == "running":
+            sess.shard.send(("pause", sess.sid, reason))
+            sess.status = "paused"
+        assert self._loop is not None
+        self._cancel_grace(sess)
+        sess.grace = self._loop.call_later(
+            self.settings.reconnect_grace_s,
+            lambda: self._spawn(self._grace_expired(sess)),
+        )
+
+    def _cancel_grace(self, sess: LiveSession) -> None:
+        if sess.grace is not None:
+            sess.grace.cancel()
+            sess.grace = None
+
+    async def _grace_expired(self, sess: LiveSession) -> None:
+        if sess.browser is not None:
+            return
+        async with sess.lock:
+            if sess.spec is not None and sess.status == "paused":
+                await self.store.interrupt_trial(sess.spec.uid, "connection lost")
+            sess.shard.send(("close", sess.sid))
+            self._forget(sess)
+
+    def _forget(self, sess: LiveSession) -> None:
+        self.sessions.pop(sess.token, None)
+        self._by_sid.pop(sess.sid, None)
+        sess.shard.sessions -= 1
+
+    def _record_event(self, sess: LiveSession, kind: str, detail: dict[str, Any]) -> None:
+        if sess.spec is None:
+            return
+        from server.live.seam import TrialEvent
+
+        ev = TrialEvent(t_s=time.time() - sess.opened_at_s, kind=kind, detail=detail)
+        asyncio.get_running_loop().run_in_executor(
+            None, self.store.append_events, sess.spec.uid, [ev]
+        )
+
+    # -- inputs -----------------------------------------------------------------------------
+    def command(self, sess: LiveSession, seq: int, x: float, y: float) -> None:
+        sess.shard.send(("command", sess.sid, seq, x, y))
+
+    def command_vw(self, sess: LiveSession, seq: int, v: float, omega: float) -> None:
+        sess.shard.send(("command_vw", sess.sid, seq, v, omega))
+
+    def ack(self, sess: LiveSession, seq: int) -> None:
+        sess.shard.send(("ack", sess.sid, seq))
+
+    async def start_trial(self, sess: LiveSession) -> bool:
+        async with sess.lock:
+            if sess.spec is None or sess.status != "ready":
+                return False
+            await self.store.start_trial(sess.spec.uid)
+            sess.shard.send(("start", sess.sid))
+            sess.status = "running"
+        self._to_browser(sess, self._trial_msg(sess))
+        return True
+
+    def finish_familiarization(self, sess: LiveSession) -> bool:
+        """The participant says they are ready: end the familiarization drive."""
+        if sess.spec is None or sess.spec.phase != "familiarization":
+            return False
+        if sess.status not in ("ready", "running"):
+            return False
+        sess.shard.send(("finish", sess.sid, "ready"))
+        sess.status = "finishing"
+        return True
+
+    async def participant_known(self, token: str) -> bool:
+        """The token belongs to a participant who may still take part."""
+        from server.study import service
+
+        def check() -> bool:
+            with self.sessionmaker() as db:
+                return service.participant_known(db, token)
+
+        return await asyncio.to_thread(check)
+
+    # -- shard messages ---------------------------------------------------------------------
+    def _on_shard_readable(self, shard: ShardHandle) -> None:
+        try:
+            while shard.conn.poll():
+                self._route(shard, shard.conn.recv())
+        except (EOFError, OSError):
+            assert self._loop is not None
+            self._loop.remove_reader(shard.conn.fileno())
+            log.error("shard %d exited", shard.index)
+
+    def _route(self, shard: ShardHandle, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == "stats":
+            shard.stats = msg[1]
+            return
+        sess = self._by_sid.get(msg[1])
+        if sess is None:
+            return
+        if kind == "frame":
+            if sess.browser is not None:
+                sess.browser.frame(msg[2])
+        elif kind == "telemetry":
+            sess.last_telemetry = msg[2]
+            if sess.browser is not None:
+                sess.browser.json(msg[2], latest="telemetry")
+        elif kind == "tick":
+            tick = msg[2]
+            sess.last_tick = tick
+            if sess.device is not None:
+                tick = {"type": "tick", **tick, "sent_s": time.time()}
+                sess.device.json(tick, latest="tick")
+        elif kind == "opened":
+            if sess.spec is not None and sess.spec.uid == msg[2]:
+                sess.status = "ready"
+                self._to_browser(sess, self._trial_msg(sess))
+        elif kind == "finished":
+            self._spawn(self._finished(sess, msg[2], msg[3]))
+        elif kind == "error":
+            log.error("session %s: %s", sess.sid, msg[2])
+            self._to_browser(sess, {"type": "error", "field": "", "message": msg[2]})
+
+    async def _finished(self, sess: LiveSession, uid: str, metrics: dict[str, Any]) -> None:
+        async with sess.lock:
+            if sess.spec is None or sess.spec.uid != uid:
+                return
+            await self.store.finish_trial(uid, metrics)
+            sess.status = "finished"
+        self._to_browser(sess, {**self._trial_msg(sess), "metrics": _public_metrics(metrics)})
+        await self.load_current(sess)
+
+    def stats(self, with_histogram: bool = False) -> dict[str, Any]:
+        """Shard load and tick lag; `lag_hist` (cumulative, 0.1 ms bins) on request."""
+        shards = []
+        for s in self.shards:
+            st = {k: v for k, v in s.stats.items() if with_histogram or k != "lag_hist"}
+            shards.append({"index": s.index, "sessions": s.sessions, **st})
+        return {"sessions": len(self.sessions), "shards": shards}
+
+
+def _public_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The few numbers the participant page shows after a trial."""
+    keys = ("trial_time_s", "path_length_m", "collisions")
+    return {k: metrics[k] for k in keys if k in metrics}

@@ -1,0 +1,318 @@
+"""A shard: a worker process that runs the tick loops of several live sessions.
+
+The web process keeps the websockets; shards do the computation (world step, SA-RVO, camera
+render, JPEG encode, recording), so that sessions spread over the machine's cores instead of
+sharing one GIL. One pipe connects each shard to the web process; messages are tuples:
+
+web -> shard: ("open", sid, spec) ("close", sid) ("command", sid, seq, x, y)
+  ("command_vw", sid, seq, v, omega) ("ack", sid, frame_seq) ("viewer", sid, connected)
+  ("start", sid) ("pause", sid, reason) ("resume", sid) ("finish", sid, kind) ("stop",)
+shard -> web: ("frame", sid, bytes) ("telemetry", sid, dict) ("tick", sid, dict)
+  ("opened", sid, uid) ("finished", sid, uid, metrics) ("stats", dict) ("error", sid, text)
+
+All sessions of a shard tick together on one absolute 60 Hz schedule (it never drifts: the
+n-th tick is due at t0 + n dt; lag is how late a tick starts). Frames are rendered every
+`tick_hz / frame_fps` ticks in a small thread pool (drawing and JPEG encoding release the
+GIL), and only while the session has credits: at most FRAME_WINDOW frames are in flight
+between the render and the client's ack, so a slow client gets fresh frames, never stale ones.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from server.live.core import SessionCore
+from server.live.protocol import pack_frame_header
+from server.live.recorder import Recorder
+from server.live.seam import TrialSpec
+
+log = logging.getLogger(__name__)
+
+FRAME_WINDOW = 2
+"""Frames in flight (sent, not yet acked) per session."""
+LAG_BIN_MS = 0.1
+LAG_BINS = 1000
+"""Tick lag histogram: 0.1 ms bins up to 100 ms (the last bin holds everything above)."""
+
+
+def hist_percentile_ms(hist: np.ndarray, q: float) -> float | None:
+    """The q-th percentile (upper bin edge) of a lag histogram; None when empty."""
+    total = int(hist.sum())
+    if total == 0:
+        return None
+    k = int(np.searchsorted(np.cumsum(hist), q / 100.0 * total))
+    return (min(k, LAG_BINS) + 1) * LAG_BIN_MS
+
+
+@dataclass
+class _Slot:
+    sid: str
+    core: SessionCore
+    frame_seq: int = 0
+    acked_seq: int = 0
+    in_flight: int = 0
+    rendering: bool = False
+    viewer: bool = False
+    tick_seq: int = 0
+    render_ms: list[float] = field(default_factory=list)
+
+
+class Shard:
+    """The worker loop. `run()` blocks until a ("stop",) message."""
+
+    def __init__(self, conn: Connection, config: dict[str, Any]) -> None:
+        self.conn = conn
+        self.tick_hz = float(config["tick_hz"])
+        self.frame_every = max(1, round(self.tick_hz / float(config["frame_fps"])))
+        self.jpeg_quality = int(config["jpeg_quality"])
+        self.database_url = config["database_url"]
+        self.slots: dict[str, _Slot] = {}
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._send_lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(int(config.get("frame_workers", 2)), "frame")
+        self._lag_ms: list[float] = []
+        self.lag_hist = np.zeros(LAG_BINS + 1, dtype=np.int64)
+        self._opening: dict[str, str] = {}
+        self._viewers: dict[str, bool] = {}
+        self._loader = ThreadPoolExecutor(1, "loader")
+        self._running = True
+
+    # -- plumbing --------------------------------------------------------------------------
+    def send(self, msg: tuple) -> None:
+        with self._send_lock:
+            try:
+                self.conn.send(msg)
+            except (BrokenPipeError, OSError):
+                self._running = False
+
+    def _reader(self) -> None:
+        while True:
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                self.inbox.put(("stop",))
+                return
+            self.inbox.put(msg)
+            if msg[0] == "stop":
+                return
+
+    def run(self) -> None:
+        from server.db.engine import make_engine
+        from server.live.frames import FrameRenderer
+        from server.study.store import DbTrialStore
+
+        self.renderer = FrameRenderer(self.jpeg_quality)
+        self.recorder = Recorder(DbTrialStore(make_engine(self.database_url)))
+        self.recorder.start()
+        threading.Thread(target=self._reader, name="shard-reader", daemon=True).start()
+        dt_s = 1.0 / self.tick_hz
+        t0 = time.monotonic()
+        n = 0
+        last_stats = t0
+        while self._running:
+            self._drain()
+            if not self._running:
+                break
+            due = t0 + n * dt_s
+            now = time.monotonic()
+            if now - due > 0.25:  # suspended or overloaded: restart the schedule
+                t0, n, due = now, 0, now
+            lag_ms = (now - due) * 1000.0
+            self._lag_ms.append(lag_ms)
+            self.lag_hist[min(int(lag_ms / LAG_BIN_MS), LAG_BINS)] += 1
+            frame_tick = n % self.frame_every == 0
+            for slot in list(self.slots.values()):
+                self._tick(slot, frame_tick)
+            n += 1
+            if now - last_stats >= 1.0:
+                self._send_stats()
+                last_stats = now
+            delay = t0 + n * dt_s - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        self.recorder.stop()
+        self._loader.shutdown(wait=False, cancel_futures=True)
+        self._pool.shutdown(wait=True)
+
+    def _send_stats(self) -> None:
+        lag = np.asarray(self._lag_ms or [0.0])
+        render = [ms for s in self.slots.values() for ms in s.render_ms]
+        for s in self.slots.values():
+            s.render_ms.clear()
+        self._lag_ms.clear()
+        self.send(
+            (
+                "stats",
+                {
+                    "sessions": len(self.slots),
+                    "ticks": int(lag.size),
+                    "tick_lag_ms_p50": float(np.percentile(lag, 50)),
+                    "tick_lag_ms_p99": float(np.percentile(lag, 99)),
+                    "tick_lag_ms_max": float(lag.max()),
+                    "render_ms_median": float(np.median(render)) if render else None,
+                    "recorder_failures": self.recorder.failures,
+                    "lag_hist": self.lag_hist.tolist(),
+                },
+            )
+        )
+
+    # -- messages ----------------------------------------------------------------------------
+    def _drain(self) -> None:
+        while True:
+            try:
+                msg = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                self._handle(msg)
+            except Exception as exc:  # one bad session must not stop the others
+                log.exception("shard: %r failed", msg[:2])
+                if len(msg) > 1:
+                    self.send(("error", msg[1], f"{type(exc).__name__}: {exc}"))
+
+    def _handle(self, msg: tuple) -> None:
+        kind = msg[0]
+        if kind == "stop":
+            self._running = False
+            return
+        sid = msg[1]
+        if kind == "open":
+            # Building a world takes tens of ms: do it beside the tick loop, then install it.
+            spec: TrialSpec = msg[2]
+            self._opening[sid] = spec.uid
+            self._loader.submit(self._build, sid, spec)
+            return
+        if kind == "installed":
+            self._install(sid, msg[2])
+            return
+        if kind == "viewer":
+            self._viewers[sid] = bool(msg[2])
+        if kind == "close":
+            self._opening.pop(sid, None)
+        slot = self.slots.get(sid)
+        if slot is None:
+            return
+        core = slot.core
+        uid = core.spec.uid
+        if kind == "command":
+            core.command(msg[2], msg[3], msg[4])
+        elif kind == "command_vw":
+            core.command_vw(msg[2], msg[3], msg[4])
+        elif kind == "ack":
+            seq = int(msg[2])
+            if slot.acked_seq < seq <= slot.frame_seq:
+                slot.in_flight -= seq - slot.acked_seq
+                slot.acked_seq = seq
+        elif kind == "viewer":
+            slot.viewer = bool(msg[2])
+            slot.in_flight, slot.acked_seq = 0, slot.frame_seq
+        elif kind in ("start", "pause", "resume", "finish"):
+            if kind == "start":
+                ev = core.start()
+            elif kind == "pause":
+                ev = core.pause(msg[2])
+            elif kind == "resume":
+                ev = core.resume()
+            else:
+                ev = core.finish(msg[2]) if core.status != "finished" else None
+            if ev:
+                self.recorder.event(uid, ev)
+            if kind == "finish" and ev:
+                self._finished(slot)
+        elif kind == "close":
+            del self.slots[sid]
+            self._viewers.pop(sid, None)
+            self.recorder.flush_then(uid, lambda: None)
+
+    def _install(self, sid: str, core: SessionCore) -> None:
+        """Put a freshly built session in place (unless it was closed or replaced meanwhile)."""
+        if self._opening.get(sid) != core.spec.uid:
+            return
+        del self._opening[sid]
+        old = self.slots.get(sid)
+        viewer = old.viewer if old else self._viewers.get(sid, False)
+        self.slots[sid] = _Slot(sid, core, viewer=viewer)
+        self.send(("opened", sid, core.spec.uid))
+
+    # -- per tick ----------------------------------------------------------------------------
+    def _tick(self, slot: _Slot, frame_tick: bool) -> None:
+        core = slot.core
+        out = core.tick()
+        if out is not None:
+            uid = core.spec.uid
+            if out.sample is not None:
+                self.recorder.sample(uid, out.sample)
+            for ev in out.events:
+                self.recorder.event(uid, ev)
+            d = out.decision
+            haptic = core.spec.haptic and core.status == "running"
+            slot.tick_seq += 1
+            self.send(
+                (
+                    "tick",
+                    slot.sid,
+                    {
+                        "seq": slot.tick_seq,
+                        "vopt_v_mps": float(d.v_opt.v_mps),
+                        "vopt_omega_radps": float(d.v_opt.omega_radps),
+                        "fx_n": float(d.force[0]) if haptic else 0.0,
+                        "fy_n": float(d.force[1]) if haptic else 0.0,
+                        "haptic_enabled": haptic,
+                        "trial": core.status if core.status != "paused" else "ready",
+                    },
+                )
+            )
+            if out.finished:
+                self._finished(slot)
+        if frame_tick and slot.viewer:
+            self.send(("telemetry", slot.sid, core.telemetry()))
+            if slot.in_flight < FRAME_WINDOW and not slot.rendering:
+                slot.rendering = True
+                slot.in_flight += 1
+                slot.frame_seq += 1
+                job = (core.state, core.decision, core.cmd_seq, core.spec, core.layout)
+                self._pool.submit(self._render, slot, slot.frame_seq, job)
+
+    def _build(self, sid: str, spec: TrialSpec) -> None:
+        try:
+            self.inbox.put(("installed", sid, SessionCore(spec)))
+        except Exception as exc:
+            log.exception("shard: loading %s failed", spec.uid)
+            self.send(("error", sid, f"loading the trial failed: {exc}"))
+
+    def _render(self, slot: _Slot, seq: int, job: tuple) -> None:
+        state, decision, cmd_seq, spec, layout = job
+        t = time.perf_counter()
+        try:
+            jpeg = self.renderer.render(state, decision, spec, layout)
+            header = pack_frame_header(seq, state.t_s, 0.0, cmd_seq)
+            slot.render_ms.append((time.perf_counter() - t) * 1000.0)
+            self.send(("frame", slot.sid, header + jpeg))
+        except Exception:
+            log.exception("shard: render failed")
+        finally:
+            slot.rendering = False
+
+    def _finished(self, slot: _Slot) -> None:
+        core = slot.core
+        uid = core.spec.uid
+        # Metrics are computed in the writer thread, after the last samples are durable, so
+        # the tick loop does not pause for them.
+        self.recorder.flush_then(
+            uid, lambda: self.send(("finished", slot.sid, uid, core.metrics()))
+        )
+
+
+def shard_main(conn: Connection, config: dict[str, Any]) -> None:
+    """Entry point of a shard process."""
+    logging.basicConfig(level=config.get("log_level", "WARNING"))
+    Shard(conn, config).run()

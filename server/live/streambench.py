@@ -1,0 +1,113 @@
+"""`socnav bench stream`: N real websocket clients against a real server, per case.
+
+The server runs as its own process tree (web process + shards); every client runs in a
+process of its own so that decoding frames does not share a GIL with the other clients.
+CPU is read from /proc for the server's process tree (percent of one core, so 2 cores = 200).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from server.live.loadtest import (
+    Experimenter,
+    HeadlessSession,
+    ServerProcess,
+    percentile,
+    walk_to_first_hall_trial,
+)
+from server.live.shard import hist_percentile_ms
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _tree_cpu_s(pid: int) -> float:
+    """utime + stime (s) of a process and its live children (one level is enough here)."""
+    total = 0.0
+    pids = [pid]
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    if children.exists():
+        pids += [int(c) for c in children.read_text().split()]
+    for p in pids:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return total
+
+
+def _client(base_url: str, token: str, seconds: float, out: mp.Queue) -> None:
+    hs = HeadlessSession(base_url, token)
+    hs.x = 0.6
+    asyncio.run(hs.run(seconds))
+    s = hs.stats
+    out.put(
+        {
+            "fps": s.fps(),
+            "frames": s.frames,
+            "frame_age_ms": s.frame_age_ms,
+            "input_latency_ms": s.input_latency_ms,
+        }
+    )
+
+
+def _lag_hist(base_url: str) -> np.ndarray:
+    st = httpx.get(f"{base_url}/api/live/stats?histogram=true", timeout=5).json()
+    hists = [np.asarray(s["lag_hist"]) for s in st["shards"] if "lag_hist" in s]
+    return np.sum(hists, axis=0) if hists else np.zeros(1)
+
+
+def run_case(n: int, seconds: float, shards: int) -> dict:
+    with ServerProcess(shards=shards) as srv:
+        ex = Experimenter(srv.base_url)
+        tokens = [ex.enrol() for _ in range(n)]
+        for tok in tokens:
+            walk_to_first_hall_trial(srv.base_url, tok)
+        ctx = mp.get_context("spawn")
+        out: mp.Queue = ctx.Queue()
+        procs = [
+            ctx.Process(target=_client, args=(srv.base_url, tok, seconds + 3.0, out))
+            for tok in tokens
+        ]
+        for p in procs:
+            p.start()
+        time.sleep(3.0)  # clients connect, trials load, streams settle
+        hist0 = _lag_hist(srv.base_url)
+        cpu0, t0 = _tree_cpu_s(srv.proc.pid), time.monotonic()
+        results = [out.get(timeout=seconds + 120) for _ in procs]
+        cpu1, t1 = _tree_cpu_s(srv.proc.pid), time.monotonic()
+        hist1 = _lag_hist(srv.base_url)
+        for p in procs:
+            p.join(timeout=10)
+    ages = [a for r in results for a in r["frame_age_ms"]]
+    lat = [a for r in results for a in r["input_latency_ms"]]
+    lag = hist1 - hist0 if hist1.shape == hist0.shape else hist1
+    return {
+        "sessions": n,
+        "fps_min": round(min(r["fps"] for r in results), 2),
+        "fps_median": round(float(np.median([r["fps"] for r in results])), 2),
+        "frame_age_ms_p50": _r(percentile(ages, 50)),
+        "frame_age_ms_p99": _r(percentile(ages, 99)),
+        "input_latency_ms_p50": _r(percentile(lat, 50)),
+        "input_latency_ms_p99": _r(percentile(lat, 99)),
+        "tick_lag_ms_p99": _r(hist_percentile_ms(lag, 99)),
+        "cpu_percent": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 1),
+        "seconds": seconds,
+    }
+
+
+def _r(x: float | None) -> float | None:
+    return None if x is None else round(x, 2)
+
+
+def run_stream_bench(counts: list[int], seconds: float, shards: int) -> dict:
+    cases = [run_case(n, seconds, shards) for n in counts]
+    return {"cases": cases, "shards": shards, "cores": os.cpu_count()}

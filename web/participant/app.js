@@ -1,0 +1,143 @@
+// The participant page: asks the server which protocol step this participant is at and shows
+// it. Driving steps use the live session websocket (drive.js); the other steps use the study
+// views (study.js). The server is the source of truth: a reload lands on the same step.
+
+import { DriveView } from "./drive.js";
+import * as study from "./study.js";
+
+const token = location.pathname.split("/").filter(Boolean).pop();
+const api = (path) => `/api/p/${encodeURIComponent(token)}${path}`;
+const $ = (id) => document.getElementById(id);
+
+/** The session websocket, reconnecting by itself with exponential backoff (0.5 s .. 8 s). */
+class SessionClient {
+  constructor(handlers) {
+    this.handlers = handlers;
+    this.ws = null;
+    this.backoffMs = 500;
+    this.connect();
+  }
+  connect() {
+    const proto = location.protocol === "https:" ? "wss" : "ws";
+    const ws = new WebSocket(`${proto}://${location.host}/ws/session/${encodeURIComponent(token)}`);
+    ws.binaryType = "arraybuffer";
+    this.ws = ws;
+    setConn("wait", "connecting");
+    ws.onopen = () => {
+      this.backoffMs = 500;
+      setConn("ok", "connected");
+    };
+    ws.onmessage = (ev) => {
+      if (typeof ev.data === "string") this.handlers.message(JSON.parse(ev.data));
+      else this.handlers.frame(ev.data);
+    };
+    ws.onclose = (ev) => {
+      if (ev.code === 4404) {
+        setConn("", "unknown participant link");
+        return;
+      }
+      setConn("", "reconnecting…");
+      setTimeout(() => this.connect(), this.backoffMs);
+      this.backoffMs = Math.min(8000, this.backoffMs * 2);
+    };
+  }
+  send(obj) {
+    if (this.ws && this.ws.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify(obj));
+  }
+}
+
+function setConn(cls, text) {
+  const el = $("conn");
+  el.className = `conn ${cls}`;
+  $("conn-text").textContent = text;
+}
+
+const PHASES = { familiarization: "Practice", learning: "Learning", testing: "Testing" };
+
+let current = null;
+const drive = new DriveView($("drive"), null);
+const client = new SessionClient({
+  message(msg) {
+    if (msg.type === "trial") {
+      drive.onTrial(msg);
+      if (msg.status === "finished") setTimeout(refresh, 1200);
+    } else if (msg.type === "telemetry") drive.onTelemetry(msg);
+    else if (msg.type === "step") refresh();
+    else if (msg.type === "error") console.warn("server:", msg.field, msg.message);
+  },
+  frame(buf) {
+    drive.onFrame(buf);
+  },
+});
+drive.client = client;
+drive.onBreak = () => post("/break", {});
+
+async function post(path, body) {
+  const res = await fetch(api(path), {
+    method: "POST",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body),
+  });
+  const data = await res.json().catch(() => ({}));
+  if (!res.ok) {
+    const d = data.detail;
+    const msg = typeof d === "string" ? d : Array.isArray(d) ? d.map((e) => e.msg).join("; ") : d?.message;
+    throw new Error(msg || `request failed (${res.status})`);
+  }
+  show(data);
+  client.send({ type: "sync" });
+  return data;
+}
+
+async function refresh() {
+  const res = await fetch(api("/state"));
+  if (!res.ok) {
+    $("phase").textContent = "This participant link is not valid.";
+    return;
+  }
+  show(await res.json());
+}
+
+function show(state) {
+  const step = state.step;
+  current = step;
+  const p = state.progress;
+  $("progress").textContent = p ? `step ${p.step} of ${p.steps}` : "";
+  const cond = $("condition");
+  cond.hidden = !step.condition;
+  cond.textContent = step.condition ? `Condition: ${step.condition}` : "";
+  const page = $("page");
+  if (step.kind === "trial") {
+    $("phase").textContent = step.phase === "familiarization"
+      ? "Practice drive"
+      : `${PHASES[step.phase]} — trial ${step.index} of ${step.total}` +
+        (step.block ? ` (block ${step.block})` : "");
+    page.hidden = true;
+    drive.show(step);
+    return;
+  }
+  drive.hide();
+  page.hidden = false;
+  page.replaceChildren();
+  const submitters = {
+    consent: (payload) => post("/consent", payload),
+    questionnaire: (payload) => post("/questionnaire", payload),
+    ranking: (payload) => post("/ranking", payload),
+    break: () => post("/resume", {}),
+  };
+  const titles = { consent: "Welcome", questionnaire: "Questionnaire", ranking: "Ranking",
+    break: "Break", done: "Thank you" };
+  $("phase").textContent = titles[step.kind] || step.kind;
+  const views = {
+    consent: study.renderConsent,
+    questionnaire: study.renderQuestionnaire,
+    ranking: study.renderRanking,
+    break: study.renderBreak,
+    done: study.renderDone,
+  };
+  const view = views[step.kind];
+  if (view) view(page, step, submitters[step.kind] || (async () => {}));
+  else page.textContent = `This session has ended (${step.kind}).`;
+}
+
+refresh();

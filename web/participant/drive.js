@@ -1,0 +1,254 @@
+// The driving view: the camera stream on a canvas, the operator's inputs, the trial prompts.
+// Frames arrive as binary websocket messages (28-byte header + JPEG); each drawn frame is
+// acknowledged so the server keeps at most two in flight. Commands go out at 30 Hz while held.
+
+const HEADER_BYTES = 28;
+const COMMAND_HZ = 30;
+
+/** Smoothly ramped keyboard axes: full deflection in 0.4 s, back to centre in 0.25 s. */
+class KeyboardAxes {
+  constructor() {
+    this.held = new Set();
+    this.x = 0;
+    this.y = 0;
+  }
+  target() {
+    const h = this.held;
+    const x = (h.has("ArrowUp") || h.has("KeyW") ? 1 : 0) - (h.has("ArrowDown") || h.has("KeyS") ? 1 : 0);
+    const y = (h.has("ArrowLeft") || h.has("KeyA") ? 1 : 0) - (h.has("ArrowRight") || h.has("KeyD") ? 1 : 0);
+    return [x, y];
+  }
+  update(dt) {
+    const [tx, ty] = this.target();
+    const step = (v, t) => {
+      const rate = t === 0 || Math.sign(t) !== Math.sign(v) ? 4.0 : 2.5;
+      const d = t - v;
+      return Math.abs(d) <= rate * dt ? t : v + Math.sign(d) * rate * dt;
+    };
+    this.x = step(this.x, tx);
+    this.y = step(this.y, ty);
+  }
+}
+
+/** The first gamepad's left stick with a radial dead zone (10 %), rescaled to [-1, 1]. */
+function gamepadAxes() {
+  const pads = navigator.getGamepads ? navigator.getGamepads() : [];
+  for (const pad of pads) {
+    if (!pad || pad.axes.length < 2) continue;
+    const gx = -pad.axes[1];
+    const gy = -pad.axes[0];
+    const r = Math.hypot(gx, gy);
+    const dead = 0.1;
+    if (r < dead) return { x: 0, y: 0, start: pad.buttons[0]?.pressed ?? false };
+    const k = Math.min(1, (r - dead) / (1 - dead)) / r;
+    return { x: gx * k, y: gy * k, start: pad.buttons[0]?.pressed ?? false };
+  }
+  return { x: 0, y: 0, start: false };
+}
+
+/** The on-screen joystick for mouse and touch (pointer events). */
+class VirtualStick {
+  constructor(pad, knob) {
+    this.pad = pad;
+    this.knob = knob;
+    this.x = 0;
+    this.y = 0;
+    this.active = false;
+    pad.addEventListener("pointerdown", (e) => {
+      this.active = true;
+      pad.setPointerCapture(e.pointerId);
+      this.move(e);
+    });
+    pad.addEventListener("pointermove", (e) => this.active && this.move(e));
+    const end = () => {
+      this.active = false;
+      this.x = this.y = 0;
+      this.knob.style.transform = "";
+    };
+    pad.addEventListener("pointerup", end);
+    pad.addEventListener("pointercancel", end);
+  }
+  move(e) {
+    const r = this.pad.getBoundingClientRect();
+    const radius = r.width / 2;
+    let dx = (e.clientX - (r.left + radius)) / radius;
+    let dy = (e.clientY - (r.top + radius)) / radius;
+    const m = Math.hypot(dx, dy);
+    if (m > 1) { dx /= m; dy /= m; }
+    this.x = -dy;
+    this.y = -dx;
+    this.knob.style.transform = `translate(${dx * radius * 0.6}px, ${dy * radius * 0.6}px)`;
+  }
+}
+
+export class DriveView {
+  constructor(el, client) {
+    this.el = el;
+    this.client = client;
+    this.canvas = el.querySelector("#view");
+    this.ctx = this.canvas.getContext("2d");
+    this.prompt = el.querySelector("#prompt");
+    this.clock = el.querySelector("#clock");
+    this.speed = el.querySelector("#speed");
+    this.statsEl = el.querySelector("#stats");
+    this.startBtn = el.querySelector("#start-btn");
+    this.readyBtn = el.querySelector("#ready-btn");
+    this.breakBtn = el.querySelector("#break-btn");
+    this.keys = new KeyboardAxes();
+    this.stick = new VirtualStick(el.querySelector("#stick"), el.querySelector("#knob"));
+    this.trial = { status: "none" };
+    this.cmdSeq = 0;
+    this.sentAt = new Map();
+    this.lastApplied = -1;
+    this.idleSince = 0;
+    this.drawing = false;
+    this.pendingFrame = null;
+    this.stats = { frames: 0, fps: 0, ageMs: 0, latencyMs: 0, t0: performance.now() };
+    this.showStats = new URLSearchParams(location.search).has("stats");
+    this.statsEl.hidden = !this.showStats;
+    this.active = false;
+    this.onBreak = null;
+
+    addEventListener("keydown", (e) => this.onKey(e, true));
+    addEventListener("keyup", (e) => this.onKey(e, false));
+    addEventListener("blur", () => this.keys.held.clear());
+    this.startBtn.addEventListener("click", () => this.client.send({ type: "start" }));
+    this.readyBtn.addEventListener("click", () => this.client.send({ type: "ready" }));
+    this.breakBtn.addEventListener("click", () => this.onBreak && this.onBreak());
+    this.lastTick = performance.now();
+    setInterval(() => this.inputTick(), 1000 / COMMAND_HZ);
+  }
+
+  show(step) {
+    this.active = true;
+    this.step = step;
+    this.el.hidden = false;
+    this.breakBtn.hidden = !step.can_break;
+    this.render();
+  }
+
+  hide() {
+    this.active = false;
+    this.el.hidden = true;
+  }
+
+  onKey(e, down) {
+    if (!this.active) return;
+    const driving = ["ArrowUp", "ArrowDown", "ArrowLeft", "ArrowRight", "KeyW", "KeyA", "KeyS", "KeyD"];
+    if (driving.includes(e.code)) {
+      e.preventDefault();
+      if (down) this.keys.held.add(e.code); else this.keys.held.delete(e.code);
+    } else if (e.code === "Space" && down && !e.repeat) {
+      e.preventDefault();
+      this.client.send({ type: "start" });
+    } else if (e.code === "KeyS" && e.shiftKey && down) {
+      this.showStats = !this.showStats;
+      this.statsEl.hidden = !this.showStats;
+    }
+  }
+
+  inputTick() {
+    const now = performance.now();
+    const dt = Math.min(0.1, (now - this.lastTick) / 1000);
+    this.lastTick = now;
+    if (!this.active) return;
+    this.keys.update(dt);
+    const pad = gamepadAxes();
+    if (pad.start && !this.padStart) this.client.send({ type: "start" });
+    this.padStart = pad.start;
+    let x, y;
+    if (this.stick.active) ({ x, y } = this.stick);
+    else if (pad.x !== 0 || pad.y !== 0) ({ x, y } = pad);
+    else ({ x, y } = this.keys);
+    const moving = x !== 0 || y !== 0;
+    if (moving) this.idleSince = now;
+    // While held, and for 0.3 s after release (zeros), at 30 Hz.
+    if (moving || now - this.idleSince < 300) {
+      const seq = ++this.cmdSeq;
+      this.sentAt.set(seq, now);
+      if (this.sentAt.size > 200) this.sentAt.delete(this.sentAt.keys().next().value);
+      this.client.send({ type: "command", seq, x: round3(x), y: round3(y), sent_ms: Date.now() });
+    }
+  }
+
+  onTrial(msg) {
+    this.trial = msg;
+    this.render();
+  }
+
+  onTelemetry(t) {
+    this.telemetry = t;
+    this.clock.textContent = this.trial.status === "running" ? `${t.trial_clock_s.toFixed(1)} s` : "";
+    this.speed.textContent = `${t.v_mps.toFixed(2)} m/s`;
+  }
+
+  onFrame(buf) {
+    const view = new DataView(buf);
+    const seq = view.getUint32(4, true);
+    const sentS = view.getFloat64(16, true);
+    const cmdSeq = view.getInt32(24, true);
+    const now = performance.now();
+    if (cmdSeq > this.lastApplied) {
+      for (let s = this.lastApplied + 1; s <= cmdSeq; s++) {
+        const t = this.sentAt.get(s);
+        if (t !== undefined) {
+          this.stats.latencyMs = now - t;
+          this.sentAt.delete(s);
+        }
+      }
+      this.lastApplied = cmdSeq;
+    }
+    this.stats.ageMs = Date.now() - sentS * 1000;
+    const blob = new Blob([new Uint8Array(buf, HEADER_BYTES)], { type: "image/jpeg" });
+    createImageBitmap(blob).then((img) => {
+      this.ctx.drawImage(img, 0, 0, this.canvas.width, this.canvas.height);
+      img.close();
+      this.client.send({ type: "ack", seq });
+      this.countFrame();
+    }).catch(() => this.client.send({ type: "ack", seq }));
+  }
+
+  countFrame() {
+    const s = this.stats;
+    s.frames++;
+    const now = performance.now();
+    if (now - s.t0 >= 1000) {
+      s.fps = (s.frames * 1000) / (now - s.t0);
+      s.frames = 0;
+      s.t0 = now;
+      if (this.showStats) {
+        this.statsEl.textContent =
+          `fps ${s.fps.toFixed(1)}\nframe age ${s.ageMs.toFixed(0)} ms\ninput latency ${s.latencyMs.toFixed(0)} ms`;
+      }
+    }
+  }
+
+  render() {
+    const t = this.trial;
+    const fam = (this.step && this.step.phase === "familiarization") || t.phase === "familiarization";
+    let text = "";
+    let good = false;
+    if (t.status === "ready") {
+      text = fam
+        ? "Practice driving in the open hall.<br>Press <b>Space</b> or the joystick button to start."
+        : "Press <b>Space</b> or the joystick button to start.";
+    } else if (t.status === "loading" || t.status === "none") {
+      text = "Loading…";
+    } else if (t.status === "finished") {
+      text = "Goal reached!";
+      good = true;
+    } else if (t.status === "paused" ) {
+      text = "Paused";
+    }
+    this.prompt.innerHTML = text;
+    this.prompt.hidden = text === "";
+    this.prompt.classList.toggle("good", good);
+    this.startBtn.hidden = t.status !== "ready";
+    this.readyBtn.hidden = !(fam && (t.status === "running" || t.status === "ready"));
+    this.breakBtn.hidden = !(this.step && this.step.can_break && t.status === "ready");
+  }
+}
+
+function round3(v) {
+  return Math.round(v * 1000) / 1000;
+}
