@@ -19,6 +19,7 @@ from server.settings import WEB_DIR, Settings, get_settings
 ROUTER_MODULES = (
     "server.api.participant",
     "server.api.admin",
+    "server.api.results",
     "server.live.routes",
 )
 
