@@ -41,6 +41,15 @@ def analyze(
         "--config",
         help="Analysis config (.json/.toml): condition order, applicable conditions, labels.",
     ),
+    preference_criterion: str = typer.Option(
+        None,
+        "--preference-criterion",
+        help="Ranking criterion drawn as preference.png/svg (default: the config's, else the "
+        "first named like 'overall' or 'prefer').",
+    ),
+    all_figures: bool = typer.Option(
+        False, "--all-figures", help="Also draw ranks_<criterion>.png/svg for every criterion."
+    ),
     exact: bool = typer.Option(
         False,
         "--exact",
@@ -52,7 +61,7 @@ def analyze(
     and Borda counts; writes summary.json, Table I/II (HTML, CSV, LaTeX) and rank figures."""
     from server.analysis import dataset
     from server.analysis.borda import RankingError
-    from server.analysis.config import ConfigError, load_config
+    from server.analysis.config import AnalysisConfig, ConfigError, load_config
     from server.analysis.figures import rank_distribution_figure
     from server.analysis.measures import MeasureError
     from server.analysis.summary import build_summary
@@ -75,15 +84,20 @@ def analyze(
             cfg = None
         if config:
             cfg = load_config(config)
+        if preference_criterion:
+            cfg = (cfg or AnalysisConfig()).model_copy(
+                update={"preference_criterion": preference_criterion}
+            )
         summary = build_summary(observations, entries, cfg, exact=exact)
     except (dataset.DatasetError, ConfigError, MeasureError, RankingError, ValueError) as exc:
         _fail(str(exc))
 
     out.mkdir(parents=True, exist_ok=True)
     files = write_tables(summary, out)
-    for criterion, ranking in summary["rankings"].items():
-        files += rank_distribution_figure(ranking, out / f"ranks_{_slug(criterion)}")
     preference = summary["preference_criterion"]
+    for criterion, ranking in summary["rankings"].items():
+        if all_figures or not preference:  # without a preference criterion: draw them all
+            files += rank_distribution_figure(ranking, out / f"ranks_{_slug(criterion)}")
     if preference:
         files += rank_distribution_figure(
             summary["rankings"][preference],
@@ -92,7 +106,7 @@ def analyze(
         )
     summary["files"] = sorted(p.name for p in files)
     summary_path = out / "summary.json"
-    summary_path.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    summary_path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     print_json(
         {
             "out": str(out),

@@ -1,0 +1,146 @@
+"""Table I / Table II rendering: the paper's marking, '-' cells, escaping, p formatting."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+import pytest
+
+from server.analysis.borda import RankEntry
+from server.analysis.config import parse_config
+from server.analysis.measures import Observation
+from server.analysis.summary import build_summary
+from server.analysis.tables import (
+    format_p,
+    latex_escape,
+    ordinal,
+    table1_csv,
+    table1_html,
+    table1_latex,
+    table2_csv,
+    table2_html,
+    table2_latex,
+)
+
+
+def make_summary(shift: float, negative: bool = False) -> dict:
+    """12 participants, a measure over A, B, C where B is higher by `shift`, and one over B, C."""
+    rng = np.random.default_rng(4)
+    rows = []
+    for i in range(12):
+        base = rng.normal(size=3)
+        for j, c in enumerate("ABC"):
+            rows.append(Observation(f"p{i}", c, "x_m", base[j] + (shift if c == "B" else 0.0)))
+        for c in "BC":
+            rows.append(Observation(f"p{i}", c, "only_bc", float(rng.integers(1, 8))))
+    ranks = [
+        RankEntry(f"p{i}", "overall", c, r)
+        for i in range(3)
+        for c, r in zip("ABC", [1, 2, 3], strict=True)
+    ]
+    ranks += [
+        RankEntry(f"p{i}", "intent", c, r)
+        for i in range(3)
+        for c, r in zip("BC", [2, 1], strict=True)
+    ]
+    config = parse_config(
+        {"measures": {"x_m": {"label": "Path & time", "unit": "m", "negative": negative}}}
+    )
+    return build_summary(rows, ranks, config)
+
+
+def test_significant_p_is_bold_and_best_mean_marked() -> None:
+    s = make_summary(shift=3.0)
+    m = s["measures"]["x_m"]
+    assert m["friedman"]["p"] < 0.05 and m["significance"] == "significant"
+    html = table1_html(s)
+    assert '<td class="significant"><strong>p &lt; 0.001</strong>' in html
+    assert '<td class="best"><strong>' + f"{m['mean']['B']:.2f}" in html
+    tex = table1_latex(s)
+    assert r"\textit{\textbf{p" in tex and r"\textbf{" + f"{m['mean']['B']:.2f}" + "}" in tex
+    assert r"Path \& time (m)" in tex
+
+
+def test_negative_scale_marks_the_lowest_mean() -> None:
+    s = make_summary(shift=3.0, negative=True)
+    m = s["measures"]["x_m"]
+    low = min(m["mean"], key=m["mean"].get)
+    assert low != "B"
+    assert '<td class="best"><strong>' + f"{m['mean'][low]:.2f}" in table1_html(s)
+    assert "$^-$" in table1_latex(s) and "<sup>&minus;</sup>" in table1_html(s)
+
+
+def test_marginal_p_gets_an_asterisk_and_plain_p_does_not() -> None:
+    s = make_summary(shift=0.0)
+    m = s["measures"]["x_m"]
+    m["friedman"]["p"] = 0.07
+    assert '<td class="marginal"><strong>p = 0.070*</strong></td>' in table1_html(s)
+    assert r"\textit{\textbf{p = 0.070*}}" in table1_latex(s)
+    m["friedman"]["p"] = 0.3
+    html = table1_html(s)
+    assert "<td>p = 0.300</td>" in html and 'class="best"' not in html.split("only_bc")[0]
+
+
+def test_non_applicable_conditions_show_dash_and_csv_has_numbers() -> None:
+    s = make_summary(shift=1.0)
+    html = table1_html(s)
+    row = html.split("only_bc")[1].split("</tr>")[0]
+    assert row.count("<td>-</td>") == 1
+    table = list(csv.DictReader(io.StringIO(table1_csv(s))))
+    means = {r["measure"]: r for r in table if r["row"] == "M"}
+    assert means["only_bc"]["A"] == ""
+    assert float(means["x_m"]["B"]) == s["measures"]["x_m"]["mean"]["B"]
+    assert float(means["x_m"]["p"]) == s["measures"]["x_m"]["friedman"]["p"]
+
+
+def test_table_ii_pads_five_condition_criteria() -> None:
+    s = make_summary(shift=1.0)
+    assert s["rankings"]["overall"]["borda"] == {"A": 9, "B": 6, "C": 3}
+    assert s["rankings"]["intent"]["order"] == ["C", "B"]
+    html = table2_html(s)
+    cells = '<td>C <span class="score">(6)</span></td><td>B <span class="score">(3)</span></td>'
+    assert cells + "<td>-</td>" in html
+    assert r"intent & C (6) & B (3) & - \\" in table2_latex(s)
+    rows = list(csv.DictReader(io.StringIO(table2_csv(s))))
+    assert rows[1]["place_3"] == "" and rows[0]["score_1"] == "9"
+
+
+def test_nan_statistic_renders_as_na() -> None:
+    rows = [Observation(f"p{i}", c, "flat", 4.0) for i in range(4) for c in "AB"]
+    s = build_summary(rows)
+    assert "p = NA" in table1_html(s) and "NA" in table1_latex(s)
+    assert s["measures"]["flat"]["friedman"]["statistic"] is None
+
+
+@pytest.mark.parametrize(
+    ("p", "text"),
+    [
+        (0.0996, "p = 0.0996"),
+        (0.0496, "p = 0.0496"),
+        (0.026, "p = 0.026"),
+        (0.0004, "p < 0.001"),
+        (None, "p = NA"),
+        (1.0, "p = 1.000"),
+    ],
+)
+def test_format_p(p: float | None, text: str) -> None:
+    assert format_p(p) == text
+
+
+def test_ordinal_and_latex_escape() -> None:
+    assert [ordinal(i) for i in (1, 2, 3, 4, 11, 12, 13, 21, 22)] == [
+        "1st",
+        "2nd",
+        "3rd",
+        "4th",
+        "11th",
+        "12th",
+        "13th",
+        "21st",
+        "22nd",
+    ]
+    assert latex_escape("a_b & 50% #1 {x} ~ ^ \\") == (
+        r"a\_b \& 50\% \#1 \{x\} \textasciitilde{} \textasciicircum{} \textbackslash{}"
+    )
