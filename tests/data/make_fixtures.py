@@ -83,7 +83,9 @@ def small_n(rng: np.random.Generator) -> list[list[object]]:
         for c in conds3:
             rows.append([f"S{i}", c, "all_equal", 5])
     for i in range(5):  # ties within participants only
-        for c, v in zip(conds3, [[1, 1, 2], [2, 2, 2], [3, 1, 1], [1, 2, 2], [2, 2, 3]][i], strict=True):
+        for c, v in zip(
+            conds3, [[1, 1, 2], [2, 2, 2], [3, 1, 1], [1, 2, 2], [2, 2, 3]][i], strict=True
+        ):
             rows.append([f"S{i}", c, "within_ties", v])
     return rows
 
@@ -101,12 +103,28 @@ def large_n(rng: np.random.Generator) -> list[list[object]]:
 def r_examples() -> list[list[object]]:
     """The examples of R's documentation: friedman.test's RoundingTimes, wilcox.test's x/y."""
     rounding = [
-        [5.40, 5.50, 5.55], [5.85, 5.70, 5.75], [5.20, 5.60, 5.50], [5.55, 5.50, 5.40],
-        [5.90, 5.85, 5.70], [5.45, 5.55, 5.60], [5.40, 5.40, 5.35], [5.45, 5.50, 5.35],
-        [5.25, 5.15, 5.00], [5.85, 5.80, 5.70], [5.25, 5.20, 5.10], [5.65, 5.55, 5.45],
-        [5.60, 5.35, 5.45], [5.05, 5.00, 4.95], [5.50, 5.50, 5.40], [5.45, 5.55, 5.50],
-        [5.55, 5.55, 5.35], [5.45, 5.50, 5.55], [5.50, 5.45, 5.25], [5.65, 5.60, 5.40],
-        [5.70, 5.65, 5.55], [6.30, 6.30, 6.25],
+        [5.40, 5.50, 5.55],
+        [5.85, 5.70, 5.75],
+        [5.20, 5.60, 5.50],
+        [5.55, 5.50, 5.40],
+        [5.90, 5.85, 5.70],
+        [5.45, 5.55, 5.60],
+        [5.40, 5.40, 5.35],
+        [5.45, 5.50, 5.35],
+        [5.25, 5.15, 5.00],
+        [5.85, 5.80, 5.70],
+        [5.25, 5.20, 5.10],
+        [5.65, 5.55, 5.45],
+        [5.60, 5.35, 5.45],
+        [5.05, 5.00, 4.95],
+        [5.50, 5.50, 5.40],
+        [5.45, 5.55, 5.50],
+        [5.55, 5.55, 5.35],
+        [5.45, 5.50, 5.55],
+        [5.50, 5.45, 5.25],
+        [5.65, 5.60, 5.40],
+        [5.70, 5.65, 5.55],
+        [6.30, 6.30, 6.25],
     ]
     rows: list[list[object]] = []
     for i, row in enumerate(rounding, start=1):
@@ -115,7 +133,10 @@ def r_examples() -> list[list[object]]:
     x = [1.83, 0.50, 1.62, 2.48, 1.68, 1.88, 1.55, 3.06, 1.30]
     y = [0.878, 0.647, 0.598, 2.05, 1.06, 1.29, 1.06, 3.14, 1.29]
     for i, (a, b) in enumerate(zip(x, y, strict=True), start=1):
-        rows += [[f"patient{i}", "first", "depression", a], [f"patient{i}", "second", "depression", b]]
+        rows += [
+            [f"patient{i}", "first", "depression", a],
+            [f"patient{i}", "second", "depression", b],
+        ]
     return rows
 
 
@@ -129,6 +150,18 @@ PREFERENCE_FIRSTS = {"HV-T": 6, "V-T": 3, "HV-B": 3, "MC": 3}  # the paper's tex
 PREFERENCE_H_LAST = 11
 
 
+def ranking_cost(r: np.ndarray, criterion: str, conds: list[str], goal: np.ndarray) -> float:
+    """Distance of the rankings `r` (participants x conds) from the paper's totals."""
+    k = len(conds)
+    err = float(np.abs((k + 1 - r).sum(axis=0) - goal).sum())
+    if criterion == "overall_preference":
+        firsts = (r == 1).sum(axis=0)
+        for c, want in PREFERENCE_FIRSTS.items():
+            err += abs(int(firsts[conds.index(c)]) - want)
+        err += abs(int((r[:, conds.index("H")] == k).sum()) - PREFERENCE_H_LAST)
+    return err
+
+
 def rankings_matching_paper(rng: np.random.Generator) -> list[list[object]]:
     """15 rankings per criterion whose Borda totals are the paper's (local search)."""
     rows: list[list[object]] = []
@@ -138,22 +171,13 @@ def rankings_matching_paper(rng: np.random.Generator) -> list[list[object]]:
         goal = np.array([target[c] for c in conds])
         ranks = np.array([rng.permutation(k) + 1 for _ in range(15)])
 
-        def cost(r: np.ndarray) -> float:
-            err = float(np.abs((k + 1 - r).sum(axis=0) - goal).sum())
-            if criterion == "overall_preference":
-                firsts = (r == 1).sum(axis=0)
-                for c, want in PREFERENCE_FIRSTS.items():
-                    err += abs(int(firsts[conds.index(c)]) - want)
-                err += abs(int((r[:, conds.index("H")] == k).sum()) - PREFERENCE_H_LAST)
-            return err
-
-        current = cost(ranks)
+        current = ranking_cost(ranks, criterion, conds, goal)
         while current > 0:  # swap two ranks of one participant; sometimes accept a worse state
             i = rng.integers(15)
             a, b = rng.choice(k, 2, replace=False)
             trial = ranks.copy()
             trial[i, [a, b]] = trial[i, [b, a]]
-            c = cost(trial)
+            c = ranking_cost(trial, criterion, conds, goal)
             if c <= current or rng.random() < 0.05:
                 ranks, current = trial, c
         for i in range(15):
