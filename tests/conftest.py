@@ -163,17 +163,36 @@ def make_user(sessions, password: str = "correct horse battery") -> str:
     return name
 
 
-@pytest.fixture
-def admin(study_app, sessions):
-    """A logged-in experimenter client sending the CSRF header."""
+def login(app, username: str, password: str = "correct horse battery"):
+    """A TestClient logged in as `username`, sending the CSRF header (caller closes it)."""
     from fastapi.testclient import TestClient
 
-    name = make_user(sessions)
+    c = TestClient(app)
+    r = c.post("/api/admin/login", json={"username": username, "password": password})
+    assert r.status_code == 200, r.text
+    c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+    c.username = username
+    return c
+
+
+@pytest.fixture(scope="session")
+def admin_session(study_app, sessions):
+    """One experimenter logged in once per test session (argon2 is deliberately slow)."""
+    c = login(study_app, make_user(sessions))
+    yield c
+    c.close()
+
+
+@pytest.fixture
+def admin(study_app, admin_session):
+    """A client with the session experimenter's cookies and CSRF header."""
+    from fastapi.testclient import TestClient
+
     with TestClient(study_app) as c:
-        r = c.post("/api/admin/login", json={"username": name, "password": "correct horse battery"})
-        assert r.status_code == 200, r.text
-        c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-        c.username = name
+        for name in ("socnav_session", "socnav_csrf"):
+            c.cookies.set(name, admin_session.cookies.get(name))
+        c.headers["X-CSRF-Token"] = admin_session.headers["X-CSRF-Token"]
+        c.username = admin_session.username
         yield c
 
 

@@ -4,6 +4,7 @@ import asyncio
 from collections import Counter
 
 import numpy as np
+import pytest
 from sqlalchemy import func, select
 
 from server.db.models import Participant, QuestionnaireAnswer, Ranking, Sample, Trial
@@ -48,6 +49,7 @@ def drive(store, token: str, step: dict) -> None:
     asyncio.run(store.finish_trial(spec.uid, {"trial_time_s": 0.5, "path_length_m": 0.3}))
 
 
+@pytest.mark.slow
 def test_whole_protocol(client, admin, study, enrol, store, sessions):
     p = enrol(study["id"])
     token = p["token"]

@@ -152,7 +152,8 @@ def plan(config: StudyConfig, seed: int, williams_row: int) -> list[Step]:
                 )
             )
         applicable = config.items_for(cond)
-        skipped = tuple(i for i in config.questionnaire if i not in applicable)
+        asked = {i.id for i in applicable}
+        skipped = tuple(i for i in config.questionnaire if i.id not in asked)
         steps.append(QuestionnaireStep(b, cond, tuple(applicable), skipped))
     steps.append(SkillConfidenceStep(config.skill_confidence))
     for crit in config.rankings:

@@ -1,0 +1,200 @@
+"""Bad input gets a 4xx naming the field and stores nothing; retries are idempotent."""
+
+import pytest
+from sqlalchemy import func, select
+from study_walk import fast_forward, state
+
+from server.db.models import Participant, QuestionnaireAnswer, Ranking, Trial
+
+
+def _count(sessions, model, token):
+    with sessions() as db:
+        pid = db.scalar(select(Participant.id).where(Participant.token == token))
+        return db.scalar(select(func.count()).select_from(model).where(model.participant_id == pid))
+
+
+@pytest.fixture
+def at_questionnaire(client, sessions, study, enrol):
+    """A participant at the post-block questionnaire of their first block."""
+    p = enrol(study["id"])
+    fast_forward(sessions, p["token"], lambda s: s.id.startswith("questionnaire:"))
+    return p["token"], state(client, p["token"])["step"]
+
+
+def _post_q(client, token, step, answers, sid="sub-1"):
+    return client.post(
+        f"/api/p/{token}/questionnaire",
+        json={"step_id": step["id"], "submission_id": sid, "answers": answers},
+    )
+
+
+def test_out_of_range_or_non_integer_likert(client, sessions, at_questionnaire):
+    token, step = at_questionnaire
+    first = step["items"][0]["id"]
+    for bad in (0, 8, -1, 5.5, "5", None, True):
+        answers = {i["id"]: 4 for i in step["items"]}
+        answers[first] = bad
+        r = _post_q(client, token, step, answers)
+        assert r.status_code == 422, (bad, r.text)
+        assert r.json()["detail"][0]["loc"][:3] == ["body", "answers", first]
+    assert _count(sessions, QuestionnaireAnswer, token) == 0
+    assert state(client, token)["step"]["id"] == step["id"]
+
+
+def test_missing_and_unasked_items(client, sessions, at_questionnaire, demo_config):
+    token, step = at_questionnaire
+    answers = {i["id"]: 4 for i in step["items"]}
+    last = step["items"][-1]["id"]
+    del answers[last]
+    r = _post_q(client, token, step, answers)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "answers", last]
+    assert "required" in r.json()["detail"][0]["msg"]
+    asked = {i["id"] for i in step["items"]}
+    unasked = [q["id"] for q in demo_config["questionnaire"] if q["id"] not in asked]
+    answers = {i["id"]: 4 for i in step["items"]}
+    answers[unasked[0] if unasked else "no_such_item"] = 4
+    r = _post_q(client, token, step, answers)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"][:2] == ["body", "answers"]
+    assert _count(sessions, QuestionnaireAnswer, token) == 0
+
+
+def test_wrong_step_and_unknown_fields(client, sessions, at_questionnaire):
+    token, step = at_questionnaire
+    answers = {i["id"]: 4 for i in step["items"]}
+    r = client.post(
+        f"/api/p/{token}/questionnaire",
+        json={"step_id": "questionnaire:5", "submission_id": "x", "answers": answers},
+    )
+    assert r.status_code == 409 and r.json()["detail"][0]["loc"] == ["body", "step_id"]
+    r = client.post(
+        f"/api/p/{token}/questionnaire",
+        json={"step_id": step["id"], "submission_id": "x", "answers": answers, "extra": 1},
+    )
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "extra"]
+    r = client.post(
+        f"/api/p/{token}/questionnaire",
+        json={"step_id": step["id"], "submission_id": "bad id!", "answers": answers},
+    )
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "submission_id"]
+    assert _count(sessions, QuestionnaireAnswer, token) == 0
+
+
+def test_questionnaire_retry_is_idempotent(client, sessions, at_questionnaire):
+    token, step = at_questionnaire
+    answers = {i["id"]: 3 for i in step["items"]}
+    r1 = _post_q(client, token, step, answers, sid="same")
+    n = _count(sessions, QuestionnaireAnswer, token)
+    assert r1.status_code == 200 and n == 6
+    r2 = _post_q(client, token, step, answers, sid="same")
+    assert r2.status_code == 200 and r2.json() == r1.json()
+    assert _count(sessions, QuestionnaireAnswer, token) == n
+    # a second, different submission for the same (now past) step is refused
+    r3 = _post_q(client, token, step, answers, sid="other")
+    assert r3.status_code == 409
+    assert _count(sessions, QuestionnaireAnswer, token) == n
+
+
+def test_oversized_body_refused(client, at_questionnaire):
+    token, step = at_questionnaire
+    big = {
+        "step_id": step["id"],
+        "submission_id": "x",
+        "answers": {"a" * 60: 1},
+        "pad": "x" * 70_000,
+    }
+    r = client.post(f"/api/p/{token}/questionnaire", json=big)
+    assert r.status_code == 413 and r.json()["detail"][0]["loc"] == ["body"]
+    r = client.post(
+        f"/api/p/{token}/questionnaire",
+        content=(b'{"pad":"' + b"x" * 70_000 + b'"}'),
+        headers={"content-type": "application/json", "transfer-encoding": "chunked"},
+    )
+    assert r.status_code in (413, 422)
+
+
+def test_malformed_json(client, at_questionnaire):
+    token, _ = at_questionnaire
+    r = client.post(
+        f"/api/p/{token}/questionnaire",
+        content=b"{not json",
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 422
+
+
+@pytest.fixture
+def at_ranking(client, sessions, study, enrol):
+    p = enrol(study["id"])
+    fast_forward(sessions, p["token"], lambda s: s.id.startswith("ranking:"))
+    return p["token"], state(client, p["token"])["step"]
+
+
+def _post_r(client, token, step, order, sid="r-1"):
+    return client.post(
+        f"/api/p/{token}/ranking",
+        json={"step_id": step["id"], "submission_id": sid, "order": order},
+    )
+
+
+def test_ranking_bad_orders(client, sessions, at_ranking):
+    token, step = at_ranking
+    order = list(step["initial_order"])
+    assert len(order) == 6
+    cases = [
+        (order[:-1], ["body", "order"], "missing"),
+        (order[:-1] + [order[0]], ["body", "order", 5], "repeated"),
+        (order[:-1] + ["XX"], ["body", "order", 5], "unknown"),
+        (order + ["XX"], ["body", "order", 6], "unknown"),
+        ([], ["body", "order"], "at least"),
+    ]
+    for bad, loc, word in cases:
+        r = _post_r(client, token, step, bad)
+        assert r.status_code == 422, (bad, r.text)
+        d = r.json()["detail"][0]
+        assert d["loc"] == loc and word in d["msg"].lower(), d
+    assert _count(sessions, Ranking, token) == 0
+    r = _post_r(client, token, step, order)
+    assert r.status_code == 200
+    assert _count(sessions, Ranking, token) == 6
+    assert _post_r(client, token, step, order).status_code == 200  # retry
+    assert _count(sessions, Ranking, token) == 6
+    assert r.json()["step"]["id"] == "ranking:intent_understanding"
+    five = r.json()["step"]["initial_order"]
+    assert sorted(five) == sorted(["H", "V-T", "V-B", "HV-T", "HV-B"])
+    r = _post_r(client, token, r.json()["step"], [*five[:4], "MC"], sid="r-2")
+    assert r.status_code == 422 and "unknown" in r.json()["detail"][0]["msg"]
+
+
+def test_consent_retry_does_not_duplicate_trials(client, sessions, study, enrol):
+    p = enrol(study["id"])
+    for _ in range(3):
+        r = client.post(f"/api/p/{p['token']}/consent", json={"agree": True, "submission_id": "c"})
+        assert r.status_code == 200
+    assert _count(sessions, Trial, p["token"]) == 31
+    r = client.post(f"/api/p/{p['token']}/consent", json={"agree": False})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "agree"]
+
+
+def test_bad_study_config_names_the_field(admin, demo_config):
+    cfg = dict(demo_config)
+    cfg["questionnaire"] = [dict(q) for q in cfg["questionnaire"]]
+    cfg["questionnaire"][0]["applies_to"] = ["XYZ"]
+    r = admin.post("/api/admin/studies", json={"name": "bad", "config": cfg})
+    assert r.status_code == 422
+    assert "XYZ" in r.json()["detail"][0]["msg"]
+    cfg = dict(demo_config, haptic_gain_kp_n=-1)
+    r = admin.post("/api/admin/studies", json={"name": "bad", "config": cfg})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "config", "haptic_gain_kp_n"]
+    cfg = dict(demo_config, assistance={"no_such_param": 1})
+    r = admin.post("/api/admin/studies", json={"name": "bad", "config": cfg})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][:3] == [
+        "body",
+        "config",
+        "assistance",
+    ]
+    cfg = dict(demo_config, learning_trials=7)
+    r = admin.post("/api/admin/studies", json={"name": "bad", "config": cfg})
+    assert r.status_code == 422 and "learning_trials" in r.json()["detail"][0]["msg"]
