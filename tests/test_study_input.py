@@ -144,9 +144,9 @@ def test_ranking_bad_orders(client, sessions, at_ranking):
     assert len(order) == 6
     cases = [
         (order[:-1], ["body", "order"], "missing"),
-        (order[:-1] + [order[0]], ["body", "order", 5], "repeated"),
-        (order[:-1] + ["XX"], ["body", "order", 5], "unknown"),
-        (order + ["XX"], ["body", "order", 6], "unknown"),
+        ([*order[:-1], order[0]], ["body", "order", 5], "repeated"),
+        ([*order[:-1], "XX"], ["body", "order", 5], "unknown"),
+        ([*order, "XX"], ["body", "order", 6], "unknown"),
         ([], ["body", "order"], "at least"),
     ]
     for bad, loc, word in cases:
