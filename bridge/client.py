@@ -35,6 +35,9 @@ from bridge.protocol import (
 
 log = logging.getLogger("bridge.client")
 
+CLOSE_UNKNOWN_TOKEN = 4404
+"""Websocket close code of the server for a token it does not know."""
+
 
 def device_url(server: str, token: str) -> str:
     """ws(s)://host:port/ws/device/{token} from an http(s):// or ws(s):// server URL."""
@@ -56,6 +59,10 @@ class Backoff:
 
     def reset(self) -> None:
         self._next = 0.0
+
+    def saturate(self) -> None:
+        """Retry slowly from now on (e.g. the server does not know the token)."""
+        self._next = self.max_s
 
     def next_delay(self) -> float:
         self._next = self.initial_s if self._next == 0.0 else min(self.max_s, self._next * 2.0)
@@ -126,6 +133,10 @@ class BridgeClient:
                 self.stats.last_error = f"{type(exc).__name__}: {exc}"
                 if isinstance(exc, InvalidStatus):
                     self.stats.last_error = f"server refused: HTTP {exc.response.status_code}"
+                rcvd = getattr(exc, "rcvd", None)
+                if rcvd is not None and rcvd.code == CLOSE_UNKNOWN_TOKEN:
+                    self.stats.last_error = "server: unknown participant token (close 4404)"
+                    self.backoff.saturate()
                 log.info("device channel: %s", self.stats.last_error)
             finally:
                 self.box.transport_lost()

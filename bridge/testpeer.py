@@ -58,6 +58,9 @@ async def _handler(ws: ServerConnection, state: PeerState) -> None:
     if not path.startswith("/ws/device/"):
         await ws.close(code=1008, reason="unknown path")
         return
+    if path.rsplit("/", 1)[-1].startswith("unknown"):
+        await ws.close(code=4404, reason="unknown participant")  # as the socnav server does
+        return
     state.connections += 1
     await ws.send(encode(DEFAULT_CONFIG))
     t0 = time.monotonic()

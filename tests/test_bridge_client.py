@@ -12,7 +12,7 @@ import pytest
 
 from bridge.client import Backoff, BridgeClient, device_url
 from bridge.devices.sim import Hand, SimDevice
-from bridge.forceloop import ForceLoop, SetpointBox
+from bridge.forceloop import ForceLoop, LoopOutput, SetpointBox
 from bridge.protocol import DeviceHello
 from bridge.testpeer import PeerState, serve_peer
 
@@ -146,3 +146,32 @@ def test_crash_of_the_server_process_cuts_force_within_the_watchdog() -> None:
     finally:
         peer.kill()
         peer.wait()
+
+
+def test_unknown_token_is_reported_and_retried_slowly() -> None:
+    port = free_port()
+    box = SetpointBox()
+    backoff = Backoff(0.01, 0.5)
+    client = BridgeClient(
+        device_url(f"http://127.0.0.1:{port}", "unknown-token"),
+        box,
+        lambda: LoopOutput(),
+        HELLO,
+        backoff=backoff,
+    )
+
+    async def scenario() -> None:
+        peer, peer_stop = PeerState(), asyncio.Event()
+        server = asyncio.create_task(serve_peer("127.0.0.1", port, peer, peer_stop))
+        await asyncio.sleep(0.1)
+        stop = asyncio.Event()
+        task = asyncio.create_task(client.run(stop))
+        assert await _wait_for(lambda: "unknown participant token" in client.stats.last_error, 2.0)
+        assert backoff.next_delay() >= 0.4
+        stop.set()
+        await task
+        peer_stop.set()
+        await server
+
+    asyncio.run(scenario())
+    assert client.stats.ticks == 0
