@@ -1,0 +1,67 @@
+"""`socnav db upgrade|check` and `socnav admin create-user`."""
+
+import json
+
+from typer.testing import CliRunner
+
+from server.cli import app
+
+
+def test_db_upgrade_check_and_create_user(tmp_path):
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    run = CliRunner().invoke
+    r = run(app, ["db", "upgrade", "--database-url", url])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["revision"] is not None
+    r = run(app, ["db", "check", "--database-url", url])
+    assert r.exit_code == 0 and json.loads(r.stdout)["ok"] is True
+    r = run(
+        app,
+        [
+            "admin",
+            "create-user",
+            "-u",
+            "ana",
+            "--password",
+            "long-enough-pw",
+            "--database-url",
+            url,
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout) == {"created": "ana"}
+    r = run(
+        app,
+        [
+            "admin",
+            "create-user",
+            "-u",
+            "ana",
+            "--password",
+            "long-enough-pw",
+            "--database-url",
+            url,
+        ],
+    )
+    assert r.exit_code == 1
+    r = run(
+        app, ["admin", "create-user", "-u", "bob", "--password", "short", "--database-url", url]
+    )
+    assert r.exit_code != 0 and "password" in r.output
+
+    from server.auth import verify_password
+    from server.db.engine import make_engine, make_sessionmaker
+    from server.db.models import ExperimenterUser
+
+    eng = make_engine(url)
+    with make_sessionmaker(eng)() as db:
+        (user,) = db.query(ExperimenterUser).all()
+        assert user.username == "ana" and user.password_hash.startswith("$argon2")
+        assert verify_password(user.password_hash, "long-enough-pw")
+    eng.dispose()
+
+
+def test_db_check_fails_on_unmigrated_database(tmp_path):
+    url = f"sqlite:///{tmp_path / 'none.db'}"
+    r = CliRunner().invoke(app, ["db", "check", "--database-url", url])
+    assert r.exit_code == 1 and json.loads(r.stdout)["ok"] is False
