@@ -87,6 +87,11 @@ def small_n(rng: np.random.Generator) -> list[list[object]]:
             conds3, [[1, 1, 2], [2, 2, 2], [3, 1, 1], [1, 2, 2], [2, 2, 3]][i], strict=True
         ):
             rows.append([f"S{i}", c, "within_ties", v])
+    for i in range(6):  # A == B for everyone: that pair's p is NaN, so Bonferroni's m is 2
+        a = [2.0, 3.5, 1.25, 4.0, 2.75, 3.0][i]
+        c = a + [0.5, 1.5, -0.25, 2.0, 1.0, 0.75][i]
+        rows += [[f"S{i}", "A", "one_pair_all_zero", a], [f"S{i}", "B", "one_pair_all_zero", a]]
+        rows.append([f"S{i}", "C", "one_pair_all_zero", c])
     return rows
 
 
