@@ -32,12 +32,16 @@ def test_from_csv_writes_summary_tables_and_figures(tmp_path: Path) -> None:
     assert code == 0, stdout
     printed = json.loads(stdout)
     summary = json.loads((out / "summary.json").read_text())
-    for name in ("table1.html", "table1.csv", "table1.tex", "table2.html", "table2.csv",
-                 "table2.tex", "posthoc.csv", "preference.png", "preference.svg"):  # fmt: skip
+    expected = ["table1.html", "table1.csv", "table1.tex", "table2.html", "table2.csv"]
+    expected += ["table2.tex", "posthoc.csv", "preference.png", "preference.svg", "report.html"]
+    for name in expected:
         assert (out / name).stat().st_size > 100, name
         assert name in printed["files"]
     assert (out / "preference.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert ET.parse(out / "preference.svg").getroot().tag.endswith("svg")
+    report = (out / "report.html").read_text()
+    assert "socnav-table1" in report and "socnav-table2" in report
+    assert '<img src="preference.svg"' in report
     for m in summary["measures"].values():
         assert {"conditions", "n", "mean", "sd", "friedman", "posthoc"} <= set(m)
         assert set(m["friedman"]) >= {"statistic", "df", "p", "kendall_w"}

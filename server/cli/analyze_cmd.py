@@ -6,17 +6,11 @@ socnav analyze --study NAME --out DIR
 
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
 
 import typer
 
 from server.cli.app import app, print_json
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").lower() or "criterion"
 
 
 def _fail(message: str) -> None:
@@ -62,10 +56,9 @@ def analyze(
     from server.analysis import dataset
     from server.analysis.borda import RankingError
     from server.analysis.config import AnalysisConfig, ConfigError, load_config
-    from server.analysis.figures import rank_distribution_figure
     from server.analysis.measures import MeasureError
+    from server.analysis.report import write_report
     from server.analysis.summary import build_summary
-    from server.analysis.tables import write_tables
 
     if study and (from_csv or rankings):
         _fail("use either --study NAME or --from-csv FILE [--rankings FILE], not both")
@@ -92,26 +85,12 @@ def analyze(
     except (dataset.DatasetError, ConfigError, MeasureError, RankingError, ValueError) as exc:
         _fail(str(exc))
 
-    out.mkdir(parents=True, exist_ok=True)
-    files = write_tables(summary, out)
-    preference = summary["preference_criterion"]
-    for criterion, ranking in summary["rankings"].items():
-        if all_figures or not preference:  # without a preference criterion: draw them all
-            files += rank_distribution_figure(ranking, out / f"ranks_{_slug(criterion)}")
-    if preference:
-        files += rank_distribution_figure(
-            summary["rankings"][preference],
-            out / "preference",
-            title=f"Distribution of {summary['rankings'][preference]['label']} ranking",
-        )
-    summary["files"] = sorted(p.name for p in files)
-    summary_path = out / "summary.json"
-    summary_path.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    write_report(summary, out, all_figures=all_figures)
     print_json(
         {
             "out": str(out),
-            "summary": str(summary_path),
-            "files": ["summary.json", *summary["files"]],
+            "summary": str(out / "summary.json"),
+            "files": summary["files"],
             "measures": {
                 name: {"n": m["n"], "p": m["friedman"]["p"], "significance": m["significance"]}
                 for name, m in summary["measures"].items()
