@@ -198,3 +198,40 @@ def test_bad_study_config_names_the_field(admin, demo_config):
     cfg = dict(demo_config, learning_trials=7)
     r = admin.post("/api/admin/studies", json={"name": "bad", "config": cfg})
     assert r.status_code == 422 and "learning_trials" in r.json()["detail"][0]["msg"]
+
+
+def test_concurrent_identical_submissions_store_one_answer_set(
+    study_app, sessions, at_questionnaire
+):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fastapi.testclient import TestClient
+
+    token, step = at_questionnaire
+    body = {
+        "step_id": step["id"],
+        "submission_id": "race",
+        "answers": {i["id"]: 5 for i in step["items"]},
+    }
+
+    def post(_):
+        with TestClient(study_app) as c:
+            return c.post(f"/api/p/{token}/questionnaire", json=body).status_code
+
+    with ThreadPoolExecutor(4) as ex:
+        codes = list(ex.map(post, range(4)))
+    assert codes == [200] * 4
+    assert _count(sessions, QuestionnaireAnswer, token) == 6
+
+
+def test_condition_hidden_when_the_study_says_so(admin, client, sessions, demo_config, enrol):
+    r = admin.post(
+        "/api/admin/studies",
+        json={"name": "hidden", "config": dict(demo_config, show_condition_name=False)},
+    )
+    p = enrol(r.json()["id"])
+    fast_forward(sessions, p["token"], lambda s: s.id == "testing:0")
+    st = state(client, p["token"])["step"]
+    assert st["kind"] == "trial" and st["condition"] is None
+    fast_forward(sessions, p["token"], lambda s: s.id.startswith("questionnaire:"))
+    assert state(client, p["token"])["step"]["condition"] is None

@@ -148,15 +148,25 @@ def state_view(db: Session, p: Participant) -> dict[str, Any]:
 
 
 def _run(db: Session, p: Participant, action, *args) -> dict[str, Any]:
-    """Do `action` in one transaction; StudyError -> 4xx; a racing duplicate -> replay."""
-    try:
-        action(db, p, *args)
-        db.commit()
-    except service.StudyError as e:
-        db.rollback()
-        raise HTTPException(e.status, detail=e.detail()) from None
-    except IntegrityError:  # a concurrent identical submission won the race
-        db.rollback()
+    """Do `action` in one transaction; StudyError -> 4xx. When a concurrent request won a race
+    (a unique constraint fired) the action is tried once more on the committed state, where it
+    finds the stored submission (a replay) or refuses (409)."""
+    for attempt in (1, 2):
+        try:
+            action(db, p, *args)
+            db.commit()
+            break
+        except service.StudyError as e:
+            db.rollback()
+            raise HTTPException(e.status, detail=e.detail()) from None
+        except IntegrityError:
+            db.rollback()
+            db.expire_all()
+            if attempt == 2:
+                raise HTTPException(
+                    409,
+                    detail=[{"loc": ["body"], "msg": "conflicting submission", "type": "conflict"}],
+                ) from None
     db.refresh(p)
     return state_view(db, p)
 
