@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 
 import numpy as np
 import pytest
@@ -144,3 +145,33 @@ def test_ordinal_and_latex_escape() -> None:
     assert latex_escape("a_b & 50% #1 {x} ~ ^ \\") == (
         r"a\_b \& 50\% \#1 \{x\} \textasciitilde{} \textasciicircum{} \textbackslash{}"
     )
+
+
+PAPER_TABLE_I = [  # measure, chi-square, df, printed p, the paper's marking
+    ("Intimate intrusions", 6.741, 5, 0.240, ""),
+    ("Personal intrusions", 10.279, 5, 0.067, "marginal"),
+    ("Path length", 3.914, 5, 0.561, ""),
+    ("Trial time", 7.29, 5, 0.199, ""),
+    ("Mean disagreement", 2.000, 4, 0.735, ""),
+    ("Interface helpfulness", 12.68, 5, 0.026, "significant"),
+    ("Interface ease of use", 14.51, 5, 0.012, "significant"),
+    ("Intent understanding", 13.72, 4, 0.008, "significant"),
+    ("Force anticipation", 6.00, 2, 0.049, "significant"),
+    ("Cooperation", 11.76, 4, 0.019, "significant"),
+    ("Sense of control", 27.89, 5, 0.000, "significant"),
+]
+
+
+@pytest.mark.parametrize(("name", "chi2", "df", "printed", "marking"), PAPER_TABLE_I)
+def test_paper_table_i_p_values_and_marking(
+    name: str, chi2: float, df: int, printed: float, marking: str
+) -> None:
+    """The paper's p-values are chi2.sf of its statistics, truncated (not rounded) to 3
+    decimals (10.279 on 5 df: 0.0677 printed 0.067); our marking classifies them as it does."""
+    from scipy.stats import chi2 as chi2_dist
+
+    from server.analysis.summary import significance
+
+    p = float(chi2_dist.sf(chi2, df))
+    assert math.floor(p * 1000 + 1e-9) / 1000 == pytest.approx(printed, abs=1e-9), name
+    assert significance(p) == marking
