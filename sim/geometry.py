@@ -8,8 +8,10 @@ Lookups are vectorised and bilinear:
     d_m = sdf.distance_m(points_xy)            # (K, 2) -> (K,)
     d_m, grad = sdf.distance_and_gradient(points_xy)   # grad: unit-ish (K, 2), away from obstacles
 
-The grid is exact at its nodes (point-segment distances), so the bilinear error is below a few
-millimetres at the 5 cm default resolution. Points outside the grid are clamped to its border.
+The grid is exact at its nodes (point-segment distances); between nodes the bilinear error at
+the 5 cm default resolution is within about 1 cm near obstacles (overestimates stay below
+1.5 mm farther than 0.2 m from a corner) and up to 2.5 cm on ridges midway between obstacles.
+Points outside the grid are clamped to its border.
 `polygon_signed_distance` and `segments_distance` are the exact helpers.
 """
 
@@ -102,40 +104,45 @@ class DistanceField:
     grad_x: np.ndarray
     grad_y: np.ndarray
 
-    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        p = np.asarray(points, dtype=np.float64)
+    def __post_init__(self) -> None:
+        stacked = np.ascontiguousarray(np.stack([self.values, self.grad_x, self.grad_y], axis=-1))
+        stacked.flags.writeable = False
+        object.__setattr__(self, "_stacked", stacked.reshape(-1, 3))
+        object.__setattr__(self, "_flat", np.ascontiguousarray(self.values).reshape(-1))
         ny, nx = self.values.shape
-        gx = np.clip((p[:, 0] - self.origin_xy_m[0]) / self.cell_m, 0.0, nx - 1.000001)
-        gy = np.clip((p[:, 1] - self.origin_xy_m[1]) / self.cell_m, 0.0, ny - 1.000001)
+        object.__setattr__(self, "_limits", (nx - 1.000001, ny - 1.000001, nx))
+
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p = np.asarray(points, dtype=np.float64)
+        lim_x, lim_y, nx = self._limits
+        inv = 1.0 / self.cell_m
+        gx = np.minimum(np.maximum((p[:, 0] - self.origin_xy_m[0]) * inv, 0.0), lim_x)
+        gy = np.minimum(np.maximum((p[:, 1] - self.origin_xy_m[1]) * inv, 0.0), lim_y)
         ix = gx.astype(np.intp)
         iy = gy.astype(np.intp)
-        return ix, iy, gx - ix, gy - iy
+        return iy * nx + ix, gx - ix, gy - iy
 
-    @staticmethod
-    def _bilinear(
-        grid: np.ndarray, ix: np.ndarray, iy: np.ndarray, fx: np.ndarray, fy: np.ndarray
-    ) -> np.ndarray:
-        v00 = grid[iy, ix]
-        v10 = grid[iy, ix + 1]
-        v01 = grid[iy + 1, ix]
-        v11 = grid[iy + 1, ix + 1]
+    def _interp(self, grid: np.ndarray, points: np.ndarray) -> np.ndarray:
+        k, fx, fy = self._cells(points)
+        nx = self._limits[2]
+        if grid.ndim == 2:
+            fx = fx[:, None]
+            fy = fy[:, None]
+        v00 = grid[k]
+        v10 = grid[k + 1]
+        v01 = grid[k + nx]
+        v11 = grid[k + nx + 1]
         top = v00 + (v10 - v00) * fx
-        bottom = v01 + (v11 - v01) * fx
-        return top + (bottom - top) * fy
+        return top + (v01 + (v11 - v01) * fx - top) * fy
 
     def distance_m(self, points: np.ndarray) -> np.ndarray:
         """Bilinear signed distance (m) at (K, 2) points: a (K,) array."""
-        ix, iy, fx, fy = self._cells(points)
-        return self._bilinear(self.values, ix, iy, fx, fy)
+        return self._interp(self._flat, points)
 
     def distance_and_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (K,) and its gradient (K, 2), pointing away from the nearest obstacle."""
-        ix, iy, fx, fy = self._cells(points)
-        d = self._bilinear(self.values, ix, iy, fx, fy)
-        g = np.empty((d.shape[0], 2))
-        g[:, 0] = self._bilinear(self.grad_x, ix, iy, fx, fy)
-        g[:, 1] = self._bilinear(self.grad_y, ix, iy, fx, fy)
-        return d, g
+        out = self._interp(self._stacked, points)
+        return out[:, 0], out[:, 1:3]
 
     def segment_clearance_m(
         self, a_xy: np.ndarray, b_xy: np.ndarray, step_m: float = 0.05

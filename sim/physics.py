@@ -68,6 +68,7 @@ class Physics:
             self.ped_of_shape[next(iter(body.shapes))] = k
             bodies.append(body)
         self.space = space
+        self.bodies = bodies
         self.n = len(ped_radius_m)
         # native iteration: dynamic bodies in insertion order (robot first), then the static
         # body; check it once. The static body's velocity record stays zero.
@@ -108,6 +109,13 @@ class Physics:
         a = np.frombuffer(self._out.float_buf(), dtype=np.float64).reshape(-1, 4)
         n1 = self.n + 1
         return a[0, 0:2].copy(), a[0, 2:4].copy(), a[1:n1, 0:2].copy(), a[1:n1, 2:4].copy()
+
+    def move_pedestrians(self, index: np.ndarray, pos_m: np.ndarray, vel_mps: np.ndarray) -> None:
+        """Place pedestrians `index` at `pos_m` with `vel_mps` (corrections after a step)."""
+        for k, xy, v in zip(index, pos_m, vel_mps, strict=True):
+            body = self.bodies[int(k) + 1]
+            body.position = (float(xy[0]), float(xy[1]))
+            body.velocity = (float(v[0]), float(v[1]))
 
     def robot_contacts(self) -> list[tuple[str, str]]:
         """Touching pairs of the robot after the last step: ("pedestrian", k) / ("obstacle", id)."""

@@ -153,7 +153,7 @@ class _Frame:
 SPAWN_WALL_MARGIN_M = 0.25
 SPAWN_GAP_M = 0.15
 ROBOT_KEEPOUT_M = 1.5
-MAX_TRIES = 400
+MAX_TRIES = 2000
 
 
 def spawn(scenario: Scenario, layout: Layout, seed: int) -> CrowdSpec:
@@ -280,3 +280,18 @@ def _leg(layout: Layout, a: np.ndarray, b: np.ndarray, clearance_m: float) -> np
         return shortest_path(layout, a, b, clearance_m)
     except NoPathError:
         return np.stack([a, b])
+
+
+def crowd_scenario(n_pedestrians: int, name: str = "crowd") -> Scenario:
+    """A `random`-style scenario with exactly n pedestrians (about a fifth in pairs and
+    triples) walking between random goals anywhere in the hall: benchmarks and stress tests."""
+    units: list[int] = []
+    pattern = (1, 1, 1, 2, 1, 1, 1, 3, 1, 1) if n_pedestrians <= 100 else (1, 1, 2, 1, 1)
+    k = 0
+    while sum(units) < n_pedestrians:
+        left = n_pedestrians - sum(units)
+        units.append(min(pattern[k % len(pattern)], left))
+        k += 1
+    whole_hall = Region(u_m=(0.5, 19.5), w_m=(0.5, 11.5))
+    flow = Flow(id="crowd", units=tuple(units), spawn=whole_hall, goals=(whole_hall,), goal_count=4)
+    return Scenario(name=name, frame="hall", radius_m=(0.2, 0.24), flows=(flow,))

@@ -27,6 +27,8 @@ from sim.scenario import Scenario, load_scenario, spawn
 from sim.state import DT_S, Command, Contact, RobotState, WorldState, frozen_array
 
 _ZERO = Command(0.0, 0.0)
+_SDF_MARGIN_M = 0.002
+"""Covers the distance field's bilinear error at convex corners (below a millimetre)."""
 
 
 class World:
@@ -55,6 +57,7 @@ class World:
         spec = crowd if crowd is not None else spawn(self.scenario, self.layout, self.seed)
         params: SocialForceParams = self.scenario.social_force
         sdf = distance_field(self.layout)
+        self._sdf = sdf
         self.crowd = Crowd(spec, params, sdf, self.limits.radius_m)
         start = self.layout.start
         self._pose = (start.x_m, start.y_m, start.theta_rad)
@@ -99,6 +102,8 @@ class World:
             self._ped_pos, self._ped_vel, np.array((x, y)), self._robot_vel, DT_S
         )
         robot_xy, robot_vel, ped_pos, ped_vel = self.physics.step(chord, ped_vel, DT_S)
+        if self.crowd.n:
+            self._keep_out_of_obstacles(ped_pos, ped_vel)
         self._pose = (float(robot_xy[0]), float(robot_xy[1]), th1)
         self._robot_vel = robot_vel
         self._v, self._omega = v, w
@@ -107,6 +112,20 @@ class World:
         contacts = tuple(Contact(kind, oid) for kind, oid in self.physics.robot_contacts())
         self._state = self._snapshot(active, contacts)
         return self._state
+
+    def _keep_out_of_obstacles(self, pos: np.ndarray, vel: np.ndarray) -> None:
+        """Project pedestrians that pymunk let sink into a wall or table (pushed by others;
+        pymunk allows a few millimetres of overlap) back onto its surface, in place."""
+        depth = self.crowd.radius_m + _SDF_MARGIN_M - self._sdf.distance_m(pos)
+        bad = np.nonzero(depth > 0.0)[0]
+        if bad.shape[0] == 0:
+            return
+        _, grad = self._sdf.distance_and_gradient(pos[bad])
+        normal = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-9)[:, None]
+        pos[bad] += depth[bad][:, None] * normal
+        vn = np.sum(vel[bad] * normal, axis=1)
+        vel[bad] -= np.minimum(vn, 0.0)[:, None] * normal
+        self.physics.move_pedestrians(bad, pos[bad], vel[bad])
 
     @property
     def state(self) -> WorldState:

@@ -64,7 +64,7 @@ class Crowd:
         self.loop_start = np.clip(loop, 0, self.route_len - 1)
         self.weight = np.ones(n + 1)
         self.weight[n] = params.robot_force_factor
-        self.finder = NeighbourFinder(n, n + 1, params.neighbour_cutoff_m)
+        self.finder = NeighbourFinder(n + 1, params.neighbour_cutoff_m)
         self._agent_pos = np.zeros((n + 1, 2))
         self._agent_vel = np.zeros((n + 1, 2))
 
@@ -124,10 +124,8 @@ class Crowd:
         ap[n] = robot_xy_m
         av[:n] = vel_mps
         av[n] = robot_vel_mps
-        pi, pj = self.finder.pairs(ap)
-        fs, pair_dist = social_force(ap, av, pi, pj, self.weight, n, p)
-        f += fs
-        f += group_force(pos_m, direction, self.radius_m, self.groups, pi, pj, pair_dist, p)
+        f += social_force(ap, av, self.weight, n, p, self.finder.pairs(ap))
+        f += group_force(pos_m, direction, self.radius_m, self.groups, p)
         v = vel_mps + f * dt_s
         speed = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
         scale = np.minimum(1.0, self.max_speed_mps / np.maximum(speed, 1e-12))

@@ -44,39 +44,59 @@ def obstacle_force(
 def social_force(
     pos_m: np.ndarray,
     vel_mps: np.ndarray,
-    i: np.ndarray,
-    j: np.ndarray,
-    weight_j: np.ndarray,
+    weight: np.ndarray,
     n_receivers: int,
     p: SocialForceParams,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sum over pairs (i <- j) of the Moussaid 2009 interaction; returns (force (n, 2), dist).
+    pairs: tuple[np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """Sum of the Moussaid 2009 interactions over agent pairs: a (n_receivers, 2) force.
 
-    `pos_m`, `vel_mps` hold every agent (pedestrians, then the robot); `weight_j` scales each
-    source agent's influence (1 for pedestrians, robot_force_factor for the robot). Pairs at or
-    beyond the neighbour cutoff contribute nothing. `dist` is the pairs' centre distance.
+    `pos_m`, `vel_mps` (M, 2) hold every agent (pedestrians, then the robot); the first
+    `n_receivers` rows receive forces. `weight` (M,) scales each agent's influence on others
+    (1 for pedestrians, robot_force_factor for the robot). `pairs` (a, b) lists each candidate
+    pair once (a < b); pairs at or beyond the neighbour cutoff (centre distance) contribute
+    nothing.
+
+    For agent i and source j: e = unit vector i -> j, D = lambda (v_i - v_j) + e, t = D / |D|,
+    theta = the signed angle from t to e, B = gamma |D|; the force on i is
+    -factor * exp(-d / B) * (exp(-(n' B theta)^2) t + sign(theta) exp(-(n B theta)^2) t_left)
+    with sign(0) = -1, so that a perfectly head-on pair still sidesteps (both to their left).
+    Swapping i and j flips e, D and t and keeps theta and B, so the force on j is the same
+    expression with t -> -t: each pair is evaluated once. Complex numbers (x + iy) keep the
+    number of numpy calls small.
     """
-    diff = pos_m[j] - pos_m[i]
-    dx, dy = diff[:, 0], diff[:, 1]
-    dist = np.sqrt(dx * dx + dy * dy)
-    inv = 1.0 / np.maximum(dist, 1e-9)
-    ex, ey = dx * inv, dy * inv
-    vd = vel_mps[i] - vel_mps[j]
-    ix = p.lambda_ * vd[:, 0] + ex
-    iy = p.lambda_ * vd[:, 1] + ey
-    length = np.maximum(np.sqrt(ix * ix + iy * iy), 1e-9)
-    ix /= length
-    iy /= length
-    # theta: signed angle from the interaction direction to the direction towards the other
-    theta = np.arctan2(ix * ey - iy * ex, ix * ex + iy * ey)
-    b = p.gamma * length
-    base = -dist / b
-    f_vel = -np.exp(base - (p.n_prime * b * theta) ** 2)
-    f_ang = np.where(theta > 0.0, -1.0, 1.0) * np.exp(base - (p.n * b * theta) ** 2)
-    w = p.force_factor_social * weight_j[j] * (dist < p.neighbour_cutoff_m)
-    fx = w * (f_vel * ix - f_ang * iy)
-    fy = w * (f_vel * iy + f_ang * ix)
-    force = np.empty((n_receivers, 2))
-    force[:, 0] = np.bincount(i, weights=fx, minlength=n_receivers)
-    force[:, 1] = np.bincount(i, weights=fy, minlength=n_receivers)
-    return force, dist
+    pc = np.ascontiguousarray(pos_m, dtype=np.float64).view(np.complex128).ravel()
+    vc = np.ascontiguousarray(vel_mps, dtype=np.float64).view(np.complex128).ravel()
+    m = pc.shape[0]
+    a, b = pairs
+    z = pc[b] - pc[a]
+    d = np.abs(z)
+    keep = np.flatnonzero(d < p.neighbour_cutoff_m)
+    if keep.shape[0] != d.shape[0]:
+        a, b, z, d = a[keep], b[keep], z[keep], d[keep]
+    force = np.zeros((n_receivers, 2))
+    if a.shape[0] == 0:
+        return force
+    e = z / np.maximum(d, 1e-9)
+    inter = p.lambda_ * (vc[a] - vc[b]) + e
+    length = np.maximum(np.abs(inter), 1e-9)
+    t = inter / length
+    theta = np.angle(e * t.conj())
+    bb = p.gamma * length
+    base = -d / bb
+    bt2 = (bb * theta) ** 2
+    f_vel = np.exp(base - p.n_prime**2 * bt2)
+    f_ang = np.exp(base - p.n**2 * bt2)
+    f_ang = np.where(theta > 0.0, f_ang, -f_ang)
+    g = (-p.force_factor_social) * (f_vel + 1j * f_ang) * t  # on a from b, per unit weight
+    on_a = weight[b] * g
+    on_b = weight[a] * g
+    fx = np.bincount(a, weights=on_a.real, minlength=m) - np.bincount(
+        b, weights=on_b.real, minlength=m
+    )
+    fy = np.bincount(a, weights=on_a.imag, minlength=m) - np.bincount(
+        b, weights=on_b.imag, minlength=m
+    )
+    force[:, 0] = fx[:n_receivers]
+    force[:, 1] = fy[:n_receivers]
+    return force

@@ -8,19 +8,31 @@ from sim.pedestrians.params import SocialForceParams
 
 
 class GroupIndex:
-    """Precomputed membership: compact group index per pedestrian and member counts."""
+    """Precomputed membership (groups never change during a trial).
+
+    `members` are the indices of pedestrians in a group of two or more, `slot` their compact
+    group index, `count` their group's size, and `pair_i`, `pair_j` every ordered pair of
+    members of the same group.
+    """
 
     def __init__(self, group_ids: np.ndarray) -> None:
         g = np.asarray(group_ids, dtype=np.int64)
-        self.in_group = g >= 0
-        uniq, compact = np.unique(np.where(self.in_group, g, -1), return_inverse=True)
-        self.n_slots = len(uniq)
-        self.slot = compact.astype(np.intp)
-        counts = np.bincount(self.slot, minlength=self.n_slots)
-        self.count = counts[self.slot].astype(np.float64)
-        self.in_group &= self.count > 1
-        self.any = bool(self.in_group.any())
         self.group_ids = g
+        ids, counts = np.unique(g[g >= 0], return_counts=True)
+        real = ids[counts > 1]
+        in_group = np.isin(g, real)
+        self.in_group = in_group
+        self.members = np.nonzero(in_group)[0].astype(np.intp)
+        self.any = bool(self.members.shape[0])
+        _, slot = np.unique(g[self.members], return_inverse=True)
+        self.slot = slot.astype(np.intp).reshape(-1)
+        self.n_slots = int(self.slot.max()) + 1 if self.any else 0
+        self.count = np.bincount(self.slot, minlength=self.n_slots)[self.slot].astype(np.float64)
+        same = self.slot[:, None] == self.slot[None, :]
+        np.fill_diagonal(same, False)
+        a, b = np.nonzero(same)
+        self.pair_i = self.members[a]
+        self.pair_j = self.members[b]
 
 
 def group_force(
@@ -28,56 +40,50 @@ def group_force(
     direction: np.ndarray,
     radius_m: np.ndarray,
     groups: GroupIndex,
-    pair_i: np.ndarray,
-    pair_j: np.ndarray,
-    pair_dist_m: np.ndarray,
     p: SocialForceParams,
 ) -> np.ndarray:
     """The sum of the three group terms for every pedestrian (zero for those walking alone).
 
     - gaze: when the other members' centroid lies more than 90 degrees off the walking
-      direction, a force along the walking direction of (e . c) / |e|^2, c the relative
-      centroid (it slows the one walking ahead), times the gaze factor;
-    - coherence: towards the group centroid, c * factor * (tanh(|c| - (n - 1) / 2) + 1) / 2;
+      direction e, a force (e . c) / |e|^2 * e (c the relative centroid; it slows the one
+      walking ahead) times the gaze factor;
+    - coherence: towards the group centroid c, c * factor * (tanh(|c| - (n - 1) / 2) + 1) / 2;
     - repulsion: away from members closer than the sum of radii, times the repulsion factor.
     """
     n = pos_m.shape[0]
     force = np.zeros((n, 2))
     if not groups.any:
         return force
-    m = groups.in_group
-    sx = np.bincount(groups.slot, weights=pos_m[:, 0], minlength=groups.n_slots)[groups.slot]
-    sy = np.bincount(groups.slot, weights=pos_m[:, 1], minlength=groups.n_slots)[groups.slot]
+    m = groups.members
+    pm = pos_m[m]
+    e = direction[m]
+    ns = groups.n_slots
+    sx = np.bincount(groups.slot, weights=pm[:, 0], minlength=ns)[groups.slot]
+    sy = np.bincount(groups.slot, weights=pm[:, 1], minlength=ns)[groups.slot]
     cnt = groups.count
-    others = np.maximum(cnt - 1.0, 1.0)
     # gaze
-    ox = (sx - pos_m[:, 0]) / others - pos_m[:, 0]
-    oy = (sy - pos_m[:, 1]) / others - pos_m[:, 1]
-    dot = direction[:, 0] * ox + direction[:, 1] * oy
-    e2 = np.maximum(direction[:, 0] ** 2 + direction[:, 1] ** 2, 1e-12)
-    behind = m & (dot < 0.0)  # angle to the centroid > 90 degrees
-    k = np.where(behind, p.force_factor_group_gaze * dot / e2, 0.0)
-    force[:, 0] += k * direction[:, 0]
-    force[:, 1] += k * direction[:, 1]
+    ox = (sx - pm[:, 0]) / (cnt - 1.0) - pm[:, 0]
+    oy = (sy - pm[:, 1]) / (cnt - 1.0) - pm[:, 1]
+    dot = e[:, 0] * ox + e[:, 1] * oy
+    e2 = np.maximum(e[:, 0] ** 2 + e[:, 1] ** 2, 1e-12)
+    k = np.where(dot < 0.0, p.force_factor_group_gaze * dot / e2, 0.0)
+    fx = k * e[:, 0]
+    fy = k * e[:, 1]
     # coherence
-    cx = sx / cnt - pos_m[:, 0]
-    cy = sy / cnt - pos_m[:, 1]
+    cx = sx / cnt - pm[:, 0]
+    cy = sy / cnt - pm[:, 1]
     dist = np.sqrt(cx * cx + cy * cy)
     soft = p.force_factor_group_coherence * (np.tanh(dist - (cnt - 1.0) / 2.0) + 1.0) / 2.0
-    soft = np.where(m, soft, 0.0)
-    force[:, 0] += soft * cx
-    force[:, 1] += soft * cy
+    fx += soft * cx
+    fy += soft * cy
+    force[m, 0] = fx
+    force[m, 1] = fy
     # repulsion between touching members
-    if pair_i.shape[0]:
-        gi = groups.group_ids
-        pj_is_ped = pair_j < n
-        jj = np.where(pj_is_ped, pair_j, 0)
-        same = pj_is_ped & m[pair_i] & (gi[pair_i] == gi[jj])
-        close = same & (pair_dist_m < radius_m[pair_i] + radius_m[jj])
-        if close.any():
-            ii = pair_i[close]
-            d = pos_m[ii] - pos_m[jj[close]]
-            w = p.force_factor_group_repulsion
-            force[:, 0] += w * np.bincount(ii, weights=d[:, 0], minlength=n)
-            force[:, 1] += w * np.bincount(ii, weights=d[:, 1], minlength=n)
+    d = pos_m[groups.pair_i] - pos_m[groups.pair_j]
+    touching = np.sum(d * d, axis=1) < (radius_m[groups.pair_i] + radius_m[groups.pair_j]) ** 2
+    if touching.any():
+        ii = groups.pair_i[touching]
+        w = p.force_factor_group_repulsion
+        force[:, 0] += w * np.bincount(ii, weights=d[touching, 0], minlength=n)
+        force[:, 1] += w * np.bincount(ii, weights=d[touching, 1], minlength=n)
     return force
