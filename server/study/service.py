@@ -479,7 +479,9 @@ def finish_trial(session: Session, uid: str, metrics: dict[str, Any]) -> Trial:
     if t.status in ("completed", "invalidated", "interrupted"):
         t.metrics = {**(t.metrics or {}), **metrics}
         return t
-    if t.status != "running":
+    if t.status == "pending" and t.phase == "familiarization":
+        t.started_at = utcnow()  # "ready" before driving at all: familiarization still ends
+    elif t.status != "running":
         raise conflict(("uid",), f"trial is {t.status}, not running")
     t.status = "completed"
     t.ended_at = utcnow()

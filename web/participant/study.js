@@ -202,8 +202,10 @@ export function renderRanking(container, step, submit) {
     order.splice(to, 0, c);
     draw();
     live.textContent = `${labels.get(c)} moved to place ${to + 1} of ${order.length}.`;
-    const btn = list.children[to]?.querySelector(`button[data-dir="${focusDir}"]`);
-    (btn && !btn.disabled ? btn : list.children[to]).focus();
+    // keep the keyboard where it was: on the moved entry's same button, or on the entry itself
+    const item = list.children[to];
+    const btn = focusDir === "item" ? null : item?.querySelector(`button[data-dir="${focusDir}"]`);
+    (btn && !btn.disabled ? btn : item).focus();
   }
 
   function draw() {
@@ -231,8 +233,8 @@ export function renderRanking(container, step, submit) {
       );
       li.addEventListener("keydown", (ev) => {
         if (ev.target !== li || !ev.altKey) return;
-        if (ev.key === "ArrowUp") { ev.preventDefault(); move(i, i - 1, "up"); }
-        if (ev.key === "ArrowDown") { ev.preventDefault(); move(i, i + 1, "down"); }
+        if (ev.key === "ArrowUp") { ev.preventDefault(); move(i, i - 1, "item"); }
+        if (ev.key === "ArrowDown") { ev.preventDefault(); move(i, i + 1, "item"); }
       });
       li.addEventListener("dragstart", (ev) => {
         dragged = i;
@@ -244,7 +246,7 @@ export function renderRanking(container, step, submit) {
       li.addEventListener("dragover", (ev) => { ev.preventDefault(); ev.dataTransfer.dropEffect = "move"; });
       li.addEventListener("drop", (ev) => {
         ev.preventDefault();
-        if (dragged != null) move(dragged, i, "up");
+        if (dragged != null) move(dragged, i, "item");
         dragged = null;
       });
       list.append(li);
