@@ -42,6 +42,7 @@ def test_from_csv_writes_summary_tables_and_figures(tmp_path: Path) -> None:
     report = (out / "report.html").read_text()
     assert "socnav-table1" in report and "socnav-table2" in report
     assert '<img src="preference.svg"' in report
+    assert "skill_confidence: M = 5.07" in report
     for m in summary["measures"].values():
         assert {"conditions", "n", "mean", "sd", "friedman", "posthoc"} <= set(m)
         assert set(m["friedman"]) >= {"statistic", "df", "p", "kendall_w"}

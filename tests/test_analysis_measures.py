@@ -118,7 +118,8 @@ def test_measures_csv_accepts_bom_extra_columns_and_missing(tmp_path: Path) -> N
     [
         ("participant,condition,value\np,A,1\n", r"line 1: missing column\(s\) measure"),
         ("participant,condition,measure,value\np,A,x,1\np,B,x,abc\n", r"line 3, column 'value'"),
-        ("participant,condition,measure,value\np,,x,1\n", r"line 2, column 'condition': empty"),
+        ("participant,condition,measure,value\np,A,,1\n", r"line 2, column 'measure': empty"),
+        ("participant,condition,measure,value\n,A,x,1\n", r"line 2, column 'participant'"),
         ("participant,condition,measure,value\np,A,x,inf\n", "not finite"),
         ("participant,condition,measure,value\n", "no data rows"),
         ("participant,condition,measure,value\np,A,x,1,9\n", "more fields"),
@@ -157,3 +158,22 @@ def test_config_errors_name_the_field(tmp_path: Path) -> None:
 def test_load_study_is_not_available_yet() -> None:
     with pytest.raises(NotImplementedError, match="not available yet"):
         load_study("demo")
+
+
+def test_empty_condition_is_a_participant_level_measure() -> None:
+    """Skill confidence is asked once per participant: M, SD and n over participants."""
+    summary = build_summary(read_measures_csv(DATA / "paper_like_measures.csv"))
+    skill = summary["participant_measures"]["skill_confidence"]
+    values = [5, 6, 4, 7, 5, 3, 6, 5, 4, 6, 5, 7, 4, 5, 4]
+    assert skill["n"] == 15
+    assert skill["mean"] == pytest.approx(76 / 15)
+    assert skill["sd"] == pytest.approx(np.std(values, ddof=1))
+    assert "skill_confidence" not in summary["measures"]
+    assert "" not in summary["conditions"]
+
+
+def test_a_measure_with_and_without_condition_is_an_error() -> None:
+    rows = [obs("p", "A", "x", 1.0), obs("p", "B", "x", 2.0)]
+    rows.append(Observation("p", "", "x", 3.0, "m.csv line 4"))
+    with pytest.raises(MeasureError, match=r"m.csv line 4: measure 'x' has rows with and without"):
+        build_summary(rows)

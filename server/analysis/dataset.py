@@ -1,7 +1,8 @@
 """Loading analysis data: long-format CSV files (from exports or other labs), or a stored study.
 
 Measures CSV: columns `participant,condition,measure,value` (extra columns are ignored); one row
-per trial or per answer; an empty value (or NA / NaN) is a missing answer. Rankings CSV:
+per trial or per answer; an empty value (or NA / NaN) is a missing answer; an empty condition
+marks a measure taken once per participant (e.g. skill confidence). Rankings CSV:
 `participant,criterion,condition,rank`. Errors name the file, line and column.
 """
 
@@ -34,8 +35,10 @@ class StudyData:
     config: AnalysisConfig | None = None
 
 
-def _read_rows(path: Path, columns: tuple[str, ...]) -> list[tuple[int, dict[str, str]]]:
-    """(line number, row) for every data row; checks the header and the text fields."""
+def _read_rows(
+    path: Path, columns: tuple[str, ...], required: tuple[str, ...]
+) -> list[tuple[int, dict[str, str]]]:
+    """(line number, row) for every data row; checks the header and the `required` fields."""
     try:
         handle = path.open(encoding="utf-8-sig", newline="")
     except OSError as exc:
@@ -58,7 +61,7 @@ def _read_rows(path: Path, columns: tuple[str, ...]) -> list[tuple[int, dict[str
             clean = {c: (row.get(c) or "").strip() for c in columns}
             if all(not v for v in clean.values()):
                 continue  # blank line
-            for column in columns[:3]:
+            for column in required:
                 if not clean[column]:
                     raise DatasetError(f"{path} line {line}, column {column!r}: empty")
             rows.append((line, clean))
@@ -68,7 +71,7 @@ def _read_rows(path: Path, columns: tuple[str, ...]) -> list[tuple[int, dict[str
 def read_measures_csv(path: Path) -> list[Observation]:
     """Observations from a long-format measures CSV."""
     observations = []
-    for line, row in _read_rows(path, MEASURE_COLUMNS):
+    for line, row in _read_rows(path, MEASURE_COLUMNS, ("participant", "measure")):
         text = row["value"]
         if text.lower() in MISSING:
             value = math.nan
@@ -99,7 +102,7 @@ def read_measures_csv(path: Path) -> list[Observation]:
 def read_rankings_csv(path: Path) -> list[RankEntry]:
     """Rank entries from a long-format rankings CSV (ranks are whole numbers >= 1)."""
     entries = []
-    for line, row in _read_rows(path, RANKING_COLUMNS):
+    for line, row in _read_rows(path, RANKING_COLUMNS, RANKING_COLUMNS[:3]):
         text = row["rank"]
         try:
             number = float(text)
@@ -124,13 +127,8 @@ def read_rankings_csv(path: Path) -> list[RankEntry]:
 
 
 def load_study(name: str) -> StudyData:
-    """The measures, rankings and configuration of the stored study `name`.
+    """The measures, rankings and configuration of the stored study `name` (every version),
+    read from DATABASE_URL (server/analysis/from_db.py)."""
+    from server.analysis.from_db import load_study as load_from_db
 
-    Not available yet: the study/database layer that this reads from is built in another
-    issue; until then `socnav analyze --study` fails with this message and the analysis runs
-    from exported CSV files (`--from-csv`).
-    """
-    raise NotImplementedError(
-        f"analysis from the database (--study {name}) is not available yet; "
-        "export the study to CSV and use --from-csv FILE [--rankings FILE]"
-    )
+    return load_from_db(name)

@@ -34,6 +34,15 @@ def report_html(summary: dict[str, Any], figures: list[str]) -> str:
     ]
     if summary["measures"]:
         parts += ["<h2>Table I</h2>", table1_html(summary)]
+    if summary.get("participant_measures"):
+        parts.append("<h2>Measures taken once per participant</h2><ul>")
+        for m in summary["participant_measures"].values():
+            mean = "NA" if m["mean"] is None else f"{m['mean']:.2f}"
+            sd = "NA" if m["sd"] is None else f"{m['sd']:.2f}"
+            parts.append(
+                f"<li>{html.escape(m['label'])}: M = {mean}, SD = {sd} (n = {m['n']})</li>"
+            )
+        parts.append("</ul>")
     if summary["rankings"]:
         parts += ["<h2>Table II</h2>", table2_html(summary)]
     for name in figures:

@@ -6,6 +6,7 @@ Shape (the `socnav analyze` contract; NaN is written as null)::
      "measures": {NAME: {"conditions", "n", "mean": {cond: x}, "sd": {cond: x},
                          "friedman": {"statistic", "df", "p", "kendall_w"},
                          "posthoc": [{"a", "b", "statistic", "p", "p_bonferroni", ...}], ...}},
+     "participant_measures": {NAME: {"n", "mean", "sd", ...}},  # empty condition, not tested
      "rankings": {CRITERION: {"borda": {cond: score}, "order": [...], ...}}}
 """
 
@@ -20,7 +21,14 @@ import numpy as np
 from server.analysis import stats
 from server.analysis.borda import BordaResult, RankEntry, borda_all
 from server.analysis.config import AnalysisConfig
-from server.analysis.measures import MeasureMatrix, Observation, measure_matrices, ordered_unique
+from server.analysis.measures import (
+    MeasureError,
+    MeasureMatrix,
+    Observation,
+    cell_means,
+    measure_matrices,
+    ordered_unique,
+)
 
 SIGNIFICANT_P = 0.05
 MARGINAL_P = 0.1
@@ -141,6 +149,43 @@ def pick_preference_criterion(criteria: Sequence[str], config: AnalysisConfig | 
     return None
 
 
+def summarize_participant_measures(
+    observations: Sequence[Observation], config: AnalysisConfig | None = None
+) -> dict[str, dict[str, Any]]:
+    """Measures taken once per participant (empty condition, e.g. skill confidence): the
+    per-participant mean, then M, SD (n - 1) and n over participants. Not tested."""
+    means = cell_means(observations)
+    out: dict[str, dict[str, Any]] = {}
+    for measure in ordered_unique(o.measure for o in observations):
+        values = [v for (_, _, m), v in means.items() if m == measure and not math.isnan(v)]
+        spec = config.measures.get(measure) if config else None
+        out[measure] = {
+            "label": spec.label if spec and spec.label else measure,
+            "unit": spec.unit if spec else None,
+            "n": len(values),
+            "mean": finite_or_none(float(np.mean(values))) if values else None,
+            "sd": finite_or_none(float(np.std(values, ddof=1))) if len(values) > 1 else None,
+        }
+    return out
+
+
+def split_participant_level(
+    observations: Sequence[Observation],
+) -> tuple[list[Observation], list[Observation]]:
+    """(per-condition rows, participant-level rows with an empty condition); a measure may not
+    be both (MeasureError naming the row)."""
+    per_condition = [o for o in observations if o.condition]
+    participant_level = [o for o in observations if not o.condition]
+    both = {o.measure for o in per_condition} & {o.measure for o in participant_level}
+    if both:
+        row = next(o for o in participant_level if o.measure in both)
+        raise MeasureError(
+            f"{row.where or 'row'}: measure {row.measure!r} has rows with and without a "
+            "condition; leave the condition empty only for a measure taken once per participant"
+        )
+    return per_condition, participant_level
+
+
 def build_summary(
     observations: Sequence[Observation],
     rankings: Sequence[RankEntry] = (),
@@ -149,6 +194,7 @@ def build_summary(
     exact: bool = False,
 ) -> dict[str, Any]:
     """summary.json as a dict: per measure and per ranking criterion (see module docstring)."""
+    observations, participant_level = split_participant_level(observations)
     conditions = ordered_unique(
         [o.condition for o in observations] + [r.condition for r in rankings],
         config.conditions if config else None,
@@ -171,6 +217,7 @@ def build_summary(
             ),
         },
         "measures": {m.measure: summarize_measure(m, config, exact=exact) for m in matrices},
+        "participant_measures": summarize_participant_measures(participant_level, config),
         "rankings": {b.criterion: summarize_ranking(b, config) for b in borda},
         "preference_criterion": pick_preference_criterion(criteria, config),
     }

@@ -52,6 +52,9 @@ def paper_like(rng: np.random.Generator) -> list[list[object]]:
                 rows.append([p, c, "mean_disagreement", round(float(rng.normal(0.3, 0.1)), 3)])
             rows.append([p, c, "sense_of_control", likert(rng, 6.0 + 1.2 * shift[c], 0.8)])
             rows.append([p, c, "all_equal", 4])
+    # asked once per participant after the study: empty condition (the paper: M = 5.07)
+    for i, v in enumerate([5, 6, 4, 7, 5, 3, 6, 5, 4, 6, 5, 7, 4, 5, 4], start=1):
+        rows.append([f"P{i:02d}", "", "skill_confidence", v])
     # P16 answered only some blocks: dropped for every measure it lacks a cell in
     for c in CONDITIONS[:4]:
         rows.append(["P16", c, "helpfulness", likert(rng, 5)])

@@ -16,7 +16,7 @@ cat("file,measure,kind,a,b,n,statistic,df,p,p_bonferroni,method\n")
 for (f in files) {
   d <- read.csv(f, colClasses = c("character", "character", "character", "numeric"),
                 check.names = FALSE, na.strings = c("", "NA"))
-  d <- d[!is.na(d$value), ]
+  d <- d[!is.na(d$value) & !is.na(d$condition), ]  # empty condition: once per participant
   for (m in unique(d$measure)) {
     dm <- d[d$measure == m, ]
     conds <- unique(dm$condition)
