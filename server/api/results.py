@@ -1,5 +1,278 @@
-"""Placeholder router: filled in by the dashboard engineer."""
+"""Experimenter results routes under /api/admin: Table I/II, the preference figure, a
+participant's drill-down, a trial's replay data, hall layouts, and the export download.
 
-from fastapi import APIRouter
+Every route needs the session cookie; the export (which writes to the audit log) also the CSRF
+header. Results cover every version of the study's name (as `socnav analyze --study NAME`).
+"""
 
-router = APIRouter()
+from __future__ import annotations
+
+import math
+import re
+import tempfile
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from fastapi.responses import FileResponse
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+from starlette.background import BackgroundTask
+
+from server.api.admin import participant_json, trial_json
+from server.api.deps import current_user, get_db, require_csrf
+from server.db.models import (
+    Event,
+    ExperimenterUser,
+    InterviewNote,
+    Participant,
+    QuestionnaireAnswer,
+    Ranking,
+    Sample,
+    SkillConfidence,
+    Study,
+)
+from server.study import service
+
+router = APIRouter(prefix="/api/admin", tags=["results"])
+authed = [Depends(current_user)]
+writes = [Depends(require_csrf)]
+
+MAX_REPLAY_TICKS = 20_000
+
+
+def _not_found(what: str, loc: str) -> HTTPException:
+    return HTTPException(
+        404, detail=[{"loc": ["path", loc], "msg": f"no such {what}", "type": "not_found"}]
+    )
+
+
+def _study(db: Session, study_id: int) -> Study:
+    s = db.get(Study, study_id)
+    if s is None:
+        raise _not_found("study", "study_id")
+    return s
+
+
+def _summary(db: Session, s: Study) -> dict[str, Any] | None:
+    """summary.json of the study's name, or None while it has no analysable data."""
+    from server.analysis.dataset import DatasetError
+    from server.analysis.from_db import study_data
+    from server.analysis.summary import build_summary
+
+    try:
+        data = study_data(db, s.name)
+    except DatasetError:
+        return None
+    return build_summary(data.observations, data.rankings, data.config)
+
+
+# ---------------------------------------------------------------- Table I, Table II, figure
+
+
+@router.get("/studies/{study_id}/results", dependencies=authed)
+def results(study_id: int, db: Session = Depends(get_db)) -> dict[str, Any]:
+    """Table I and Table II as HTML fragments plus the full summary (as summary.json)."""
+    from server.analysis.tables import table1_html, table2_html
+
+    s = _study(db, study_id)
+    summary = _summary(db, s)
+    if summary is None:
+        return {
+            "available": False,
+            "study": s.name,
+            "message": "no completed testing trial, answer or ranking yet",
+        }
+    return {
+        "available": True,
+        "study": s.name,
+        "table1_html": table1_html(summary) if summary["measures"] else "",
+        "table2_html": table2_html(summary) if summary["rankings"] else "",
+        "criteria": list(summary["rankings"]),
+        "preference_criterion": summary["preference_criterion"],
+        "summary": summary,
+    }
+
+
+@router.get("/studies/{study_id}/results/figure.{fmt}", dependencies=authed)
+def figure(
+    study_id: int,
+    fmt: str,
+    criterion: str | None = Query(None, max_length=64),
+    db: Session = Depends(get_db),
+) -> Response:
+    """The rank distribution of `criterion` (default: the preference criterion), SVG or PNG."""
+    from server.analysis.figures import rank_distribution_figure
+
+    if fmt not in ("svg", "png"):
+        raise _not_found("figure format (svg or png)", "fmt")
+    summary = _summary(db, _study(db, study_id))
+    name = criterion or (summary or {}).get("preference_criterion")
+    if summary is None or not name or name not in summary["rankings"]:
+        raise HTTPException(
+            404,
+            detail=[
+                {
+                    "loc": ["query", "criterion"],
+                    "msg": "no rankings for this criterion yet",
+                    "type": "not_found",
+                }
+            ],
+        )
+    ranking = summary["rankings"][name]
+    with tempfile.TemporaryDirectory(prefix="socnav-fig-") as tmp:
+        paths = rank_distribution_figure(
+            ranking, Path(tmp) / "figure", title=f"Distribution of {ranking['label']} ranking"
+        )
+        data = next(p for p in paths if p.suffix == f".{fmt}").read_bytes()
+    media = "image/svg+xml" if fmt == "svg" else "image/png"
+    return Response(data, media_type=media, headers={"Cache-Control": "no-store"})
+
+
+# ---------------------------------------------------------------- drill-down
+
+
+@router.get("/participants/{participant_id}/drilldown", dependencies=authed)
+def drilldown(participant_id: int, request: Request, db: Session = Depends(get_db)):
+    """One participant: trials with metrics, questionnaire answers, rankings, notes."""
+    p = db.get(Participant, participant_id)
+    if p is None:
+        raise _not_found("participant", "participant_id")
+    answers = db.scalars(
+        select(QuestionnaireAnswer)
+        .where(QuestionnaireAnswer.participant_id == p.id)
+        .order_by(QuestionnaireAnswer.id)
+    )
+    rankings: dict[str, list[str]] = {}
+    for r in db.scalars(
+        select(Ranking).where(Ranking.participant_id == p.id).order_by(Ranking.rank)
+    ):
+        rankings.setdefault(r.criterion, []).append(r.condition)
+    skill = db.scalar(select(SkillConfidence.value).where(SkillConfidence.participant_id == p.id))
+    notes = db.scalars(
+        select(InterviewNote).where(InterviewNote.participant_id == p.id).order_by(InterviewNote.id)
+    )
+    return {
+        "participant": participant_json(db, request, p),
+        "trials": [trial_json(db, t) for t in p.trials],
+        "answers": [
+            {
+                "step_id": a.step_id,
+                "block": a.block,
+                "condition": a.condition,
+                "item_id": a.item_id,
+                "value": a.value,
+            }
+            for a in answers
+        ],
+        "skill_confidence": skill,
+        "rankings": rankings,
+        "notes": [
+            {"id": n.id, "text": n.text, "created_at": n.created_at.isoformat()} for n in notes
+        ],
+    }
+
+
+# ---------------------------------------------------------------- replay
+
+
+def _r(x: float | None, digits: int = 3) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), digits)
+
+
+@router.get("/trials/{uid}/replay", dependencies=authed)
+def replay(
+    uid: str,
+    stride: int = Query(2, ge=1, le=600, description="keep every stride-th tick"),
+    db: Session = Depends(get_db),
+) -> dict[str, Any]:
+    """A trial's recorded ticks, column-wise: robot pose and speed, clearance, tier, guidance,
+    and every pedestrian's position (`peds`: per kept tick a flat [x0, y0, x1, y1, ...] in m);
+    plus the events and the trial (its `layout` names GET /api/admin/layouts/{name})."""
+    from server.study.store import decode_peds
+
+    t = service.trial_by_uid(db, uid)
+    if t is None:
+        raise _not_found("trial", "uid")
+    cols = ("tick", "t_s", "x_m", "y_m", "theta_rad", "v_mps", "nearest_clearance_m")
+    out: dict[str, list[Any]] = {c: [] for c in (*cols, "tier", "guidance_visible", "peds")}
+    rows = db.execute(
+        select(
+            *(getattr(Sample, c) for c in cols),
+            Sample.tier,
+            Sample.guidance_visible,
+            Sample.ped_pos_f32,
+        )
+        .where(Sample.trial_id == t.id)
+        .order_by(Sample.tick)
+    )
+    kept = 0
+    for i, row in enumerate(rows):
+        if i % stride:
+            continue
+        kept += 1
+        if kept > MAX_REPLAY_TICKS:
+            break
+        out["tick"].append(int(row[0]))
+        for j, c in enumerate(cols[1:], start=1):
+            out[c].append(_r(row[j], 4 if c in ("t_s", "theta_rad") else 3))
+        out["tier"].append(row[len(cols)])
+        out["guidance_visible"].append(bool(row[len(cols) + 1]))
+        peds = decode_peds(row[len(cols) + 2])
+        out["peds"].append([round(float(v), 3) for v in peds.reshape(-1)])
+    events = db.scalars(select(Event).where(Event.trial_id == t.id).order_by(Event.t_s))
+    return {
+        "trial": trial_json(db, t),
+        "stride": stride,
+        "samples": out,
+        "events": [{"t_s": e.t_s, "kind": e.kind, "detail": e.detail} for e in events],
+    }
+
+
+@router.get("/layouts/{name}", dependencies=authed)
+def layout(name: str) -> dict[str, Any]:
+    """A hall layout (sim/layouts) as JSON: walls, tables, start, goal."""
+    from sim.layout import load_layout
+
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name):
+        raise _not_found("layout", "name")
+    try:
+        return load_layout(name).model_dump(mode="json")
+    except (FileNotFoundError, KeyError, ValueError):
+        raise _not_found("layout", "name") from None
+
+
+# ---------------------------------------------------------------- export
+
+
+def _filename(name: str) -> str:
+    slug = re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower()[:60] or "study"
+    return f"socnav-export-{slug}-{datetime.now(UTC):%Y%m%dT%H%M%SZ}.zip"
+
+
+@router.post("/studies/{study_id}/export", dependencies=writes)
+def export(
+    study_id: int,
+    user: ExperimenterUser = Depends(current_user),
+    db: Session = Depends(get_db),
+) -> FileResponse:
+    """The export zip of every version of the study's name (recorded in the audit log)."""
+    from server.analysis.export import export_study
+
+    s = _study(db, study_id)
+    tmp = tempfile.NamedTemporaryFile(prefix="socnav-export-", suffix=".zip", delete=False)  # noqa: SIM115
+    tmp.close()
+    path = Path(tmp.name)
+    try:
+        summary = export_study(db, s.name, path, actor=f"user:{user.username}")
+    except Exception:
+        path.unlink(missing_ok=True)
+        raise
+    return FileResponse(
+        path,
+        media_type="application/zip",
+        filename=_filename(s.name),
+        headers={"X-Export-Sha256": summary["sha256"], "Cache-Control": "no-store"},
+        background=BackgroundTask(path.unlink, missing_ok=True),
+    )

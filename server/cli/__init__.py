@@ -9,6 +9,7 @@ from server.cli import (  # noqa: F401  (imported for their registrations)
     assist_cmd,
     bridge_cmd,
     dev_cmd,
+    export_cmd,
     render_cmd,
     serve_cmd,
     sim_cmd,

@@ -1,0 +1,555 @@
+"""The study export: one zip of long-format CSV files, a data dictionary and the configuration.
+
+Every CSV file and column is declared once in `FILES` (name, unit, meaning); the headers and the
+README's data dictionary are both generated from it, so they cannot disagree. `measures.csv` and
+`rankings.csv` are the analysis's input format (`socnav analyze --from-csv measures.csv
+--rankings rankings.csv`). The export includes every participant (status column), every trial
+attempt (status column) and every recorded tick; writing it is recorded in the audit log.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.analysis import from_db
+from server.db.models import (
+    Event,
+    InterviewNote,
+    Participant,
+    QuestionnaireAnswer,
+    Ranking,
+    Sample,
+    SkillConfidence,
+    Study,
+    Trial,
+)
+
+SCHEMA = "socnav-export/1"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One CSV column: its name, unit (or type) and meaning."""
+
+    name: str
+    unit: str
+    meaning: str
+
+
+def _cols(*specs: tuple[str, str, str]) -> tuple[Column, ...]:
+    return tuple(Column(*s) for s in specs)
+
+
+_P = ("participant", "text", "pseudonymous participant code")
+_UID = ("trial_uid", "text", "trial attempt id (trials.csv)")
+_TIME = "ISO 8601 UTC"
+
+FILES: dict[str, tuple[str, tuple[Column, ...]]] = {
+    "participants.csv": (
+        "One row per enrolled participant (every status).",
+        _cols(
+            _P,
+            ("study_version", "integer", "version of the study configuration (study.json)"),
+            ("status", "text", "enrolled, active, completed, withdrawn or replaced"),
+            ("enrolment_index", "integer", "order of enrolment in the study version, from 0"),
+            ("williams_row", "integer", "row of the Williams square giving the block order"),
+            ("seed", "integer", "seed of the participant's protocol plan"),
+            ("replaces", "text", "code of the participant this one replaces (empty: none)"),
+            ("replaced_by", "text", "code of the participant replacing this one (empty: none)"),
+            ("consented_at", _TIME, "time of consent (empty: not yet)"),
+            ("completed_at", _TIME, "time the protocol was completed (empty: not yet)"),
+            ("withdrawn_at", _TIME, "time of withdrawal (empty: not withdrawn)"),
+            ("withdraw_reason", "text", "the experimenter's reason for the withdrawal"),
+            ("skill_confidence", "1-7", "post-study skill confidence (empty: not answered)"),
+        ),
+    ),
+    "condition_orders.csv": (
+        "The testing block order of every participant (from its Williams row).",
+        _cols(
+            _P,
+            ("block", "integer", "testing block, from 0"),
+            ("condition", "text", "condition of the block"),
+        ),
+    ),
+    "trials.csv": (
+        "One row per trial attempt (a retried slot has attempt 2, 3, ...).",
+        _cols(
+            _UID,
+            _P,
+            ("phase", "text", "familiarization, learning or testing"),
+            ("index", "integer", "position within the phase, from 0"),
+            ("total", "integer", "number of trials in the phase"),
+            ("block", "integer", "testing block, from 0 (empty outside testing)"),
+            ("condition", "text", "condition of the trial"),
+            ("layout", "text", "hall layout (sim/layouts)"),
+            ("scenario", "text", "pedestrian scenario"),
+            ("seed", "integer", "seed of the trial's world"),
+            ("attempt", "integer", "attempt number of the slot, from 1"),
+            ("status", "text", "pending, running, completed, interrupted or invalidated"),
+            ("status_reason", "text", "why interrupted or invalidated"),
+            ("started_at", _TIME, "start press"),
+            ("ended_at", _TIME, "end of the attempt"),
+            ("samples", "count", "recorded ticks (samples.csv)"),
+        ),
+    ),
+    "trial_metrics.csv": (
+        "Per-trial metrics computed when the trial ended, long format (one row per metric).",
+        _cols(
+            _UID,
+            _P,
+            ("condition", "text", "condition of the trial"),
+            (
+                "metric",
+                "text",
+                "metric name; its unit is the name's suffix (_m, _s, ...) or "
+                "a count (intrusions, collisions: entry events)",
+            ),
+            ("value", "number", "value (text for non-numeric metrics)"),
+        ),
+    ),
+    "samples.csv": (
+        "One row per recorded tick (60 Hz) of every trial attempt.",
+        _cols(
+            _UID,
+            ("tick", "integer", "tick number within the trial"),
+            ("t_s", "s", "trial clock"),
+            ("x_m", "m", "robot x in the layout frame"),
+            ("y_m", "m", "robot y in the layout frame"),
+            ("theta_rad", "rad", "robot heading, counter-clockwise from +x"),
+            ("v_mps", "m/s", "robot linear velocity"),
+            ("omega_radps", "rad/s", "robot angular velocity"),
+            ("u_v_mps", "m/s", "operator command, linear"),
+            ("u_omega_radps", "rad/s", "operator command, angular"),
+            ("vopt_v_mps", "m/s", "assistant's v_opt, linear"),
+            ("vopt_omega_radps", "rad/s", "assistant's v_opt, angular"),
+            ("tier", "text", "assistant decision tier"),
+            ("force_x_n", "N", "haptic force setpoint, forward axis"),
+            ("force_y_n", "N", "haptic force setpoint, lateral axis"),
+            (
+                "nearest_clearance_m",
+                "m",
+                "edge-to-edge clearance to the nearest pedestrian (empty: no pedestrian)",
+            ),
+            ("guidance_visible", "0/1", "the visual guidance cue was shown"),
+            ("n_peds", "count", "pedestrians in the world (pedestrians.csv)"),
+        ),
+    ),
+    "pedestrians.csv": (
+        "Pedestrian positions and velocities per recorded tick (one row per pedestrian).",
+        _cols(
+            _UID,
+            ("tick", "integer", "tick number (samples.csv)"),
+            ("ped", "integer", "pedestrian index within the trial, from 0"),
+            ("x_m", "m", "position x"),
+            ("y_m", "m", "position y"),
+            ("vx_mps", "m/s", "velocity x"),
+            ("vy_mps", "m/s", "velocity y"),
+        ),
+    ),
+    "events.csv": (
+        "Things that happened in a trial (start, contacts, goal, ...).",
+        _cols(
+            _UID,
+            ("t_s", "s", "trial clock"),
+            ("kind", "text", "event kind"),
+            ("detail", "JSON", "event details"),
+        ),
+    ),
+    "answers.csv": (
+        "Questionnaire answers: post-block items and the post-study skill confidence.",
+        _cols(
+            _P,
+            ("step_id", "text", "protocol step of the questionnaire"),
+            ("block", "integer", "testing block, from 0 (empty: post-study)"),
+            ("condition", "text", "condition of the block (empty: post-study)"),
+            ("item_id", "text", "questionnaire item"),
+            ("item_version", "integer", "version of the item's text (study.json)"),
+            ("value", "1-7", "7-point answer (empty: the item did not apply)"),
+            ("submission_id", "text", "client submission id (idempotent retries)"),
+            ("answered_at", _TIME, "time of the answer"),
+        ),
+    ),
+    "rankings.csv": (
+        "Post-study rankings (analysis input format plus details).",
+        _cols(
+            _P,
+            ("criterion", "text", "ranking criterion"),
+            ("condition", "text", "ranked condition"),
+            ("rank", "integer", "place, 1 = best"),
+            ("initial_position", "integer", "0-based position the widget first showed"),
+            ("answered_at", _TIME, "time of the ranking"),
+        ),
+    ),
+    "measures.csv": (
+        "The analysis input (`socnav analyze --from-csv`): testing-trial metrics of "
+        "non-withdrawn participants (one row per trial) and post-block answers.",
+        _cols(
+            _P,
+            ("condition", "text", "condition"),
+            ("measure", "text", "metric or questionnaire item"),
+            ("value", "number", "value (empty: missing)"),
+            ("source", "text", "trial:<uid> or questionnaire:<step_id>"),
+        ),
+    ),
+    "notes.csv": (
+        "The experimenter's interview notes.",
+        _cols(
+            _P,
+            ("note_id", "integer", "note id"),
+            ("author_id", "integer", "experimenter account id"),
+            ("created_at", _TIME, "time of the note"),
+            ("text", "text", "the note"),
+        ),
+    ),
+}
+
+
+def _iso(at: datetime | None) -> str:
+    if at is None:
+        return ""
+    at = at.replace(tzinfo=UTC) if at.tzinfo is None else at.astimezone(UTC)
+    return at.isoformat().replace("+00:00", "Z")
+
+
+def _cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else repr(v)
+    if isinstance(v, datetime):
+        return _iso(v)
+    return v
+
+
+def header(file: str) -> list[str]:
+    """The column names of one export file."""
+    return [c.name for c in FILES[file][1]]
+
+
+def readme(study_name: str, generated_at: datetime, counts: dict[str, int]) -> str:
+    """The README with the data dictionary of every file."""
+    lines = [
+        f"# Export of study {study_name!r}",
+        "",
+        f"Schema {SCHEMA}, generated {_iso(generated_at)} by socnav-assist.",
+        "CSV files are UTF-8, comma-separated, with a header row; an empty cell is missing.",
+        "Times are ISO 8601 UTC; positions are in the layout frame (metres, x right, y up).",
+        "`study.json` holds the configuration of every study version.",
+        "",
+        "## Data dictionary",
+    ]
+    for name, (about, cols) in FILES.items():
+        lines += ["", f"### {name}", "", f"{about} Rows: {counts.get(name, 0)}.", ""]
+        lines += ["| column | unit | meaning |", "|---|---|---|"]
+        lines += [f"| {c.name} | {c.unit} | {c.meaning} |" for c in cols]
+    return "\n".join(lines) + "\n"
+
+
+def parse_readme_columns(text: str) -> dict[str, list[str]]:
+    """file -> column names, read back from a README's data dictionary (for checks)."""
+    out: dict[str, list[str]] = {}
+    current = None
+    for line in text.splitlines():
+        if line.startswith("### "):
+            current = line[4:].strip()
+            out[current] = []
+        elif current and line.startswith("| ") and not line.startswith("| column "):
+            out[current].append(line.split("|")[1].strip())
+    return out
+
+
+class _CsvEntry:
+    """A CSV file spooled to a temporary file, then copied into the zip; counts its rows.
+
+    (A zip takes one writing handle at a time, and samples and pedestrians are written
+    together.)"""
+
+    def __init__(self, zf: zipfile.ZipFile, name: str) -> None:
+        self.name = name
+        self._zf = zf
+        self._tmp = tempfile.TemporaryFile("w+", encoding="utf-8", newline="")  # noqa: SIM115
+        self._w = csv.writer(self._tmp, lineterminator="\n")
+        self._w.writerow(header(name))
+        self.rows = 0
+
+    def row(self, values: Iterable[Any]) -> None:
+        self._w.writerow([_cell(v) for v in values])
+        self.rows += 1
+
+    def close(self) -> None:
+        self._tmp.flush()
+        self._tmp.seek(0)
+        with (
+            self._zf.open(self.name, "w", force_zip64=True) as raw,
+            io.TextIOWrapper(raw, encoding="utf-8", newline="") as text,
+        ):
+            shutil.copyfileobj(self._tmp, text, 1 << 20)
+        self._tmp.close()
+
+
+def _participants(db: Session, studies: list[Study]) -> list[Participant]:
+    ids = [s.id for s in studies]
+    return list(
+        db.scalars(
+            select(Participant)
+            .where(Participant.study_id.in_(ids))
+            .order_by(Participant.study_id, Participant.enrolment_index)
+        )
+    )
+
+
+SAMPLE_COLUMNS = [c.name for c in FILES["samples.csv"][1]][1:]
+
+
+def _sample_rows(db: Session, trial_id: int) -> Iterator[Any]:
+    cols = [getattr(Sample, n) for n in SAMPLE_COLUMNS]
+    q = (
+        select(*cols, Sample.ped_pos_f32, Sample.ped_vel_f32)
+        .where(Sample.trial_id == trial_id)
+        .order_by(Sample.tick)
+        .execution_options(yield_per=2000)
+    )
+    yield from db.execute(q)
+
+
+def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[str, Any]:
+    """Write the export zip of every version of `study_name`; returns a summary (row counts)."""
+    from server.study.service import block_order_of
+    from server.study.store import decode_peds
+
+    studies = from_db.study_versions(db, study_name)
+    people = _participants(db, studies)
+    codes = {p.id: p.code for p in people}
+    version_of = {s.id: s.version for s in studies}
+    generated = datetime.now(UTC)
+    counts: dict[str, int] = {}
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+
+        def entry(name: str) -> _CsvEntry:
+            return _CsvEntry(zf, name)
+
+        def done(e: _CsvEntry) -> None:
+            e.close()
+            counts[e.name] = e.rows
+
+        e = entry("participants.csv")
+        for p in people:
+            skill = db.scalar(
+                select(SkillConfidence.value).where(SkillConfidence.participant_id == p.id)
+            )
+            e.row(
+                [
+                    p.code,
+                    version_of[p.study_id],
+                    p.status,
+                    p.enrolment_index,
+                    p.williams_row,
+                    p.seed,
+                    codes.get(p.replaces_id),
+                    codes.get(p.replaced_by_id),
+                    p.consented_at,
+                    p.completed_at,
+                    p.withdrawn_at,
+                    p.withdraw_reason,
+                    skill,
+                ]
+            )
+        done(e)
+
+        e = entry("condition_orders.csv")
+        for p in people:
+            for block, condition in enumerate(block_order_of(p)):
+                e.row([p.code, block, condition])
+        done(e)
+
+        trials = [
+            t
+            for p in people
+            for t in db.scalars(
+                select(Trial).where(Trial.participant_id == p.id).order_by(Trial.id)
+            )
+        ]
+        samples_e = entry("samples.csv")
+        peds_e = entry("pedestrians.csv")
+        n_samples: dict[int, int] = {}
+        for t in trials:
+            before = samples_e.rows
+            for r in _sample_rows(db, t.id):
+                samples_e.row([t.uid, *r[:-2]])
+                pos, vel = decode_peds(r[-2]), decode_peds(r[-1])
+                for i in range(pos.shape[0]):
+                    vx, vy = (float(vel[i, 0]), float(vel[i, 1])) if i < vel.shape[0] else ("", "")
+                    peds_e.row([t.uid, r[0], i, float(pos[i, 0]), float(pos[i, 1]), vx, vy])
+            n_samples[t.id] = samples_e.rows - before
+        done(samples_e)
+        done(peds_e)
+
+        e = entry("trials.csv")
+        m = entry("trial_metrics.csv")
+        for t in trials:
+            code = codes[t.participant_id]
+            e.row(
+                [
+                    t.uid,
+                    code,
+                    t.phase,
+                    t.index,
+                    t.total,
+                    t.block,
+                    t.condition,
+                    t.layout,
+                    t.scenario,
+                    t.seed,
+                    t.attempt,
+                    t.status,
+                    t.status_reason,
+                    t.started_at,
+                    t.ended_at,
+                    n_samples.get(t.id, 0),
+                ]
+            )
+            for key, value in (t.metrics or {}).items():
+                if isinstance(value, dict | list):
+                    value = json.dumps(value, sort_keys=True)
+                m.row([t.uid, code, t.condition, key, value])
+        done(e)
+        done(m)
+
+        e = entry("events.csv")
+        for t in trials:
+            for ev in db.scalars(select(Event).where(Event.trial_id == t.id).order_by(Event.t_s)):
+                e.row([t.uid, ev.t_s, ev.kind, json.dumps(ev.detail, sort_keys=True)])
+        done(e)
+
+        e = entry("answers.csv")
+        for p in people:
+            for a in db.scalars(
+                select(QuestionnaireAnswer)
+                .where(QuestionnaireAnswer.participant_id == p.id)
+                .order_by(QuestionnaireAnswer.id)
+            ):
+                e.row(
+                    [
+                        p.code,
+                        a.step_id,
+                        a.block,
+                        a.condition,
+                        a.item_id,
+                        a.item_version,
+                        a.value,
+                        a.submission_id,
+                        a.answered_at,
+                    ]
+                )
+            for s in db.scalars(
+                select(SkillConfidence).where(SkillConfidence.participant_id == p.id)
+            ):
+                e.row(
+                    [
+                        p.code,
+                        "post_study",
+                        None,
+                        None,
+                        "skill_confidence",
+                        s.item_version,
+                        s.value,
+                        s.submission_id,
+                        s.answered_at,
+                    ]
+                )
+        done(e)
+
+        e = entry("rankings.csv")
+        for p in people:
+            for r in db.scalars(
+                select(Ranking)
+                .where(Ranking.participant_id == p.id)
+                .order_by(Ranking.criterion, Ranking.rank)
+            ):
+                e.row([p.code, r.criterion, r.condition, r.rank, r.initial_position, r.answered_at])
+        done(e)
+
+        e = entry("measures.csv")
+        analysed = from_db.analysed_participants(db, studies)
+        config = from_db.analysis_config(studies[-1].config, [])
+        for r in from_db.applicable(from_db.measure_rows(db, analysed), config):
+            e.row([r.participant, r.condition, r.measure, r.value, r.source])
+        done(e)
+
+        e = entry("notes.csv")
+        for p in people:
+            for n in db.scalars(
+                select(InterviewNote)
+                .where(InterviewNote.participant_id == p.id)
+                .order_by(InterviewNote.id)
+            ):
+                e.row([p.code, n.id, n.author_id, n.created_at, n.text])
+        done(e)
+
+        study_json = {
+            "schema": SCHEMA,
+            "name": study_name,
+            "versions": [
+                {
+                    "id": s.id,
+                    "version": s.version,
+                    "created_at": _iso(s.created_at),
+                    "locked_at": _iso(s.locked_at) or None,
+                    "config": s.config,
+                }
+                for s in studies
+            ],
+        }
+        zf.writestr("study.json", json.dumps(study_json, indent=2, sort_keys=True) + "\n")
+        zf.writestr("README.md", readme(study_name, generated, counts))
+    return {
+        "study": study_name,
+        "study_ids": [s.id for s in studies],
+        "participants": len(people),
+        "trials": len(trials),
+        "rows": counts,
+        "generated_at": _iso(generated),
+    }
+
+
+def export_study(db: Session, study_name: str, path: Path, actor: str) -> dict[str, Any]:
+    """Write the export to `path` and record it in the audit log (committed)."""
+    from server.study import audit
+
+    with path.open("wb") as fh:
+        summary = write_export(db, study_name, fh)
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    digest = h.hexdigest()
+    summary = {**summary, "bytes": path.stat().st_size, "sha256": digest}
+    audit.append(
+        db,
+        actor,
+        "export",
+        f"study:{summary['study_ids'][-1]}",
+        {
+            k: summary[k]
+            for k in ("study", "study_ids", "participants", "trials", "sha256", "bytes")
+        },
+    )
+    db.commit()
+    return summary

@@ -1,0 +1,221 @@
+"""A stored study as analysis input: long-format measures and rankings rows from the database.
+
+Which data count:
+- participants of every version of the study name that are not withdrawn or replaced;
+- objective measures: every numeric, finite key of the metrics JSON of the participant's
+  completed testing trials (the latest attempt of each slot; invalidated and interrupted
+  attempts are left out), one row per trial;
+- subjective measures: the post-block questionnaire answers (one row per item; an item that
+  was not asked is stored as NULL, so it is missing), the condition being the block's; and
+  the post-study skill confidence with an empty condition (summarised, not tested);
+- rankings: every stored (criterion, condition, rank).
+
+The analysis configuration comes from the latest study version: its condition order, which
+conditions each questionnaire item applies to, and for the assistant's measures (disagreement)
+the assisted conditions only (MC has no guidance to disagree with).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.analysis.borda import RankEntry
+from server.analysis.config import AnalysisConfig, MeasureSpec
+from server.analysis.dataset import DatasetError, StudyData
+from server.analysis.measures import Observation
+from server.db.models import (
+    Participant,
+    QuestionnaireAnswer,
+    Ranking,
+    SkillConfidence,
+    Study,
+    Trial,
+)
+
+EXCLUDED_STATUSES = ("withdrawn", "replaced")
+ASSISTED_ONLY = frozenset({"mean_disagreement"})
+"""Objective measures of the assistant's output: analysed over the assisted conditions only."""
+OBJECTIVE_SPECS: dict[str, MeasureSpec] = {
+    "intimate_intrusions": MeasureSpec(label="Intimate space intrusions", negative=True),
+    "personal_intrusions": MeasureSpec(label="Personal space intrusions", negative=True),
+    "path_length_m": MeasureSpec(label="Path length", unit="m", negative=True),
+    "trial_time_s": MeasureSpec(label="Trial time", unit="s", negative=True),
+    "mean_disagreement": MeasureSpec(label="Mean disagreement", negative=True),
+    "collisions": MeasureSpec(label="Collisions", negative=True),
+}
+"""Labels, units and scale direction of the sim's per-trial metrics that the paper reports."""
+
+
+@dataclass(frozen=True)
+class MeasureRow:
+    """One long-format measures row (value NaN = missing) with where it came from."""
+
+    participant: str
+    condition: str
+    measure: str
+    value: float
+    source: str
+    """'trial:<uid>' or 'questionnaire:<step_id>'."""
+
+
+def numeric_metrics(metrics: dict[str, Any] | None) -> dict[str, float]:
+    """The numeric, finite, non-boolean top-level entries of a trial's metrics JSON."""
+    out: dict[str, float] = {}
+    for key, value in (metrics or {}).items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if math.isfinite(float(value)):
+            out[key] = float(value)
+    return out
+
+
+def study_versions(db: Session, name: str) -> list[Study]:
+    """Every version of the study called `name`, oldest first (DatasetError if none)."""
+    studies = list(db.scalars(select(Study).where(Study.name == name).order_by(Study.version)))
+    if not studies:
+        known = sorted(set(db.scalars(select(Study.name))))
+        raise DatasetError(
+            f"no study named {name!r} in the database (studies: {', '.join(known) or 'none'})"
+        )
+    return studies
+
+
+def analysed_participants(db: Session, studies: Iterable[Study]) -> list[Participant]:
+    """Participants of these study versions, in enrolment order, without withdrawn/replaced."""
+    ids = [s.id for s in studies]
+    return list(
+        db.scalars(
+            select(Participant)
+            .where(Participant.study_id.in_(ids), Participant.status.not_in(EXCLUDED_STATUSES))
+            .order_by(Participant.study_id, Participant.enrolment_index)
+        )
+    )
+
+
+def testing_trials(db: Session, p: Participant) -> list[Trial]:
+    """The participant's completed testing trials: the latest attempt of each slot."""
+    latest: dict[int, Trial] = {}
+    for t in db.scalars(
+        select(Trial).where(Trial.participant_id == p.id, Trial.phase == "testing")
+    ):
+        if t.index not in latest or t.attempt > latest[t.index].attempt:
+            latest[t.index] = t
+    return [latest[i] for i in sorted(latest) if latest[i].status == "completed"]
+
+
+def measure_rows(db: Session, participants: Iterable[Participant]) -> list[MeasureRow]:
+    """Objective rows (per testing trial) then subjective rows (per answer), per participant."""
+    rows: list[MeasureRow] = []
+    for p in participants:
+        for t in testing_trials(db, p):
+            for key, value in numeric_metrics(t.metrics).items():
+                rows.append(MeasureRow(p.code, t.condition, key, value, f"trial:{t.uid}"))
+        answers = db.scalars(
+            select(QuestionnaireAnswer)
+            .where(QuestionnaireAnswer.participant_id == p.id)
+            .order_by(QuestionnaireAnswer.id)
+        )
+        for a in answers:
+            value = math.nan if a.value is None else float(a.value)
+            rows.append(
+                MeasureRow(p.code, a.condition, a.item_id, value, f"questionnaire:{a.step_id}")
+            )
+        skill = db.scalar(
+            select(SkillConfidence.value).where(SkillConfidence.participant_id == p.id)
+        )
+        if skill is not None:
+            rows.append(MeasureRow(p.code, "", "skill_confidence", float(skill), "post_study"))
+    return rows
+
+
+def ranking_rows(db: Session, participants: Iterable[Participant]) -> list[RankEntry]:
+    """Every stored ranking entry of these participants."""
+    out = []
+    for p in participants:
+        for r in db.scalars(
+            select(Ranking)
+            .where(Ranking.participant_id == p.id)
+            .order_by(Ranking.criterion, Ranking.rank)
+        ):
+            out.append(RankEntry(p.code, r.criterion, r.condition, int(r.rank), f"ranking:{r.id}"))
+    return out
+
+
+def analysis_config(config: dict[str, Any], measures: Iterable[str]) -> AnalysisConfig:
+    """The analysis configuration of a stored study config (a StudyConfig as JSON)."""
+    from server.study.config import StudyConfig
+
+    cfg = StudyConfig.model_validate(config)
+    names = cfg.condition_names
+    assisted = [c.name for c in cfg.conditions if c.assisted]
+    specs: dict[str, MeasureSpec] = {}
+    for m in measures:
+        spec = OBJECTIVE_SPECS.get(m, MeasureSpec())
+        if m in ASSISTED_ONLY:
+            spec = spec.model_copy(update={"conditions": assisted})
+        specs[m] = spec
+    for item in cfg.questionnaire:
+        specs[item.id] = MeasureSpec(conditions=cfg.resolve(item.applies_to))
+    return AnalysisConfig(
+        conditions=names,
+        measures=specs,
+        criteria_labels={r.id: r.id.replace("_", " ") for r in cfg.rankings},
+        preference_criterion=(
+            "overall_preference"
+            if any(r.id == "overall_preference" for r in cfg.rankings)
+            else None
+        ),
+    )
+
+
+def applicable(rows: Iterable[MeasureRow], config: AnalysisConfig) -> list[MeasureRow]:
+    """Drop rows for a condition their measure does not apply to (disagreement under MC)."""
+    out = []
+    for r in rows:
+        spec = config.measures.get(r.measure)
+        applies = spec is None or spec.conditions is None or r.condition in spec.conditions
+        if applies or not r.condition:
+            out.append(r)
+    return out
+
+
+def study_data(db: Session, name: str) -> StudyData:
+    """Measures, rankings and analysis configuration of the stored study `name`."""
+    studies = study_versions(db, name)
+    people = analysed_participants(db, studies)
+    rows = measure_rows(db, people)
+    config = analysis_config(studies[-1].config, dict.fromkeys(r.measure for r in rows))
+    rows = applicable(rows, config)
+    observations = [
+        Observation(r.participant, r.condition, r.measure, r.value, r.source) for r in rows
+    ]
+    rankings = ranking_rows(db, people)
+    if not observations and not rankings:
+        raise DatasetError(
+            f"study {name!r} has no analysable data yet ({len(people)} participant(s), "
+            "no completed testing trial, answer or ranking)"
+        )
+    present = {o.measure for o in observations}
+    config = config.model_copy(
+        update={"measures": {k: v for k, v in config.measures.items() if k in present}}
+    )
+    return StudyData(observations=observations, rankings=rankings, config=config)
+
+
+def load_study(name: str, database_url: str | None = None) -> StudyData:
+    """`study_data` on the database of `database_url` (default: DATABASE_URL, as the server)."""
+    from server.db.engine import make_engine, make_sessionmaker
+    from server.settings import Settings
+
+    engine = make_engine(database_url or Settings().database_url)
+    try:
+        with make_sessionmaker(engine)() as db:
+            return study_data(db, name)
+    finally:
+        engine.dispose()
