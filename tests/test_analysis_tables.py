@@ -175,3 +175,36 @@ def test_paper_table_i_p_values_and_marking(
     p = float(chi2_dist.sf(chi2, df))
     assert math.floor(p * 1000 + 1e-9) / 1000 == pytest.approx(printed, abs=1e-9), name
     assert significance(p) == marking
+
+
+def test_latex_and_html_are_well_formed() -> None:
+    """Balanced braces, the same number of cells on every LaTeX row, balanced HTML tags."""
+    from html.parser import HTMLParser
+
+    s = make_summary(shift=3.0)
+    for tex, columns in ((table1_latex(s), 2 + 3 + 2), (table2_latex(s), 1 + 3)):
+        body = tex.replace(r"\{", "").replace(r"\}", "")
+        depth = 0
+        for ch in body:
+            depth += (ch == "{") - (ch == "}")
+            assert depth >= 0
+        assert depth == 0
+        rows = [line for line in tex.splitlines() if line.rstrip().endswith(("\\\\", r"\hline"))]
+        cells = {line.replace(r"\&", "").count("&") for line in rows if "&" in line}
+        assert cells == {columns - 1}
+
+    class Balance(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.stack: list[str] = []
+
+        def handle_starttag(self, tag: str, attrs: list) -> None:
+            self.stack.append(tag)
+
+        def handle_endtag(self, tag: str) -> None:
+            assert self.stack.pop() == tag
+
+    for fragment in (table1_html(s), table2_html(s)):
+        parser = Balance()
+        parser.feed(fragment)
+        assert parser.stack == []
