@@ -196,3 +196,18 @@ def test_participant_known(running, store, client, admin, study, enrol):
     token, _ = running
     assert asyncio.run(store.participant_known(token))
     assert not asyncio.run(store.participant_known("nope"))
+
+
+def test_familiarization_ends_on_ready_even_before_driving(client, sessions, study, enrol, store):
+    p = enrol(study["id"])
+    client.post(f"/api/p/{p['token']}/consent", json={"agree": True})
+    spec = store.current_trial_sync(p["token"])
+    assert spec.phase == "familiarization" and spec.time_limit_s == 420
+    store.finish_trial_sync(spec.uid, {"ended_by": "ready"})  # what the websocket "ready" does
+    nxt = store.current_trial_sync(p["token"])
+    assert (nxt.phase, nxt.index) == ("learning", 0)
+    from server.study.service import StudyError
+
+    learning = store.current_trial_sync(p["token"])
+    with pytest.raises(StudyError):  # other trials must have been started to finish
+        store.finish_trial_sync(learning.uid, {})

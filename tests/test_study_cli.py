@@ -65,3 +65,11 @@ def test_db_check_fails_on_unmigrated_database(tmp_path):
     url = f"sqlite:///{tmp_path / 'none.db'}"
     r = CliRunner().invoke(app, ["db", "check", "--database-url", url])
     assert r.exit_code == 1 and json.loads(r.stdout)["ok"] is False
+
+
+def test_bench_db_writes_every_tick_once():
+    r = CliRunner().invoke(app, ["bench", "db", "--batches", "6", "--batch-ticks", "20"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["rows"] == out["rows_expected"] == 120
+    assert out["batch_ms_median"] > 0

@@ -235,3 +235,41 @@ def test_condition_hidden_when_the_study_says_so(admin, client, sessions, demo_c
     assert st["kind"] == "trial" and st["condition"] is None
     fast_forward(sessions, p["token"], lambda s: s.id.startswith("questionnaire:"))
     assert state(client, p["token"])["step"]["condition"] is None
+
+
+def test_body_limit_middleware_refuses_before_reading(study_app):
+    import asyncio
+
+    from server.api.deps import BodyLimitMiddleware
+
+    reached = []
+
+    async def app(scope, receive, send):
+        msg = await receive()
+        reached.append(len(msg["body"]))
+        await send({"type": "http.response.start", "status": 200, "headers": []})
+        await send({"type": "http.response.body", "body": b"ok"})
+
+    mw = BodyLimitMiddleware(app, max_bytes=100)
+
+    def call(chunks, headers=()):
+        sent = []
+        msgs = [
+            {"type": "http.request", "body": c, "more_body": i < len(chunks) - 1}
+            for i, c in enumerate(chunks)
+        ]
+
+        async def receive():
+            return msgs.pop(0)
+
+        async def send(m):
+            sent.append(m)
+
+        scope = {"type": "http", "path": "/api/x", "headers": list(headers)}
+        asyncio.run(mw(scope, receive, send))
+        return sent[0]["status"]
+
+    assert call([b"x" * 50]) == 200 and reached == [50]
+    assert call([b"x" * 60, b"x" * 60]) == 413  # streamed, no length declared
+    assert call([b"x"], headers=[(b"content-length", b"1000")]) == 413
+    assert reached == [50]  # the app never saw the refused bodies

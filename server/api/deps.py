@@ -86,3 +86,65 @@ def require_csrf(request: Request, user: ExperimenterUser = Depends(current_user
         request.headers.get(CSRF_HEADER),
     ):
         raise _err(403, ["header", CSRF_HEADER], "missing or wrong CSRF token", "csrf")
+
+
+class BodyLimitMiddleware:
+    """ASGI middleware: refuse HTTP request bodies over `max_bytes` with 413 before the app
+    reads them (FastAPI parses the body before any dependency runs, so `limit_body` alone cannot
+    keep a huge body out of memory). Bodies are buffered up to the limit; websockets pass."""
+
+    def __init__(self, app, max_bytes: int = MAX_BODY_BYTES, prefix: str = "/api/") -> None:
+        self.app, self.max_bytes, self.prefix = app, max_bytes, prefix
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or not scope["path"].startswith(self.prefix):
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers") or [])
+        declared = headers.get(b"content-length")
+        if declared is not None and (not declared.isdigit() or int(declared) > self.max_bytes):
+            await self._refuse(send)
+            return
+        messages, size = [], 0
+        while True:
+            msg = await receive()
+            messages.append(msg)
+            if msg["type"] != "http.request":
+                break
+            size += len(msg.get("body", b""))
+            if size > self.max_bytes:
+                await self._refuse(send)
+                return
+            if not msg.get("more_body", False):
+                break
+
+        async def replay():
+            return messages.pop(0) if messages else await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, send) -> None:
+        import json
+
+        body = json.dumps(
+            {
+                "detail": [
+                    {
+                        "loc": ["body"],
+                        "type": "too_large",
+                        "msg": f"body larger than {self.max_bytes} bytes",
+                    }
+                ]
+            }
+        )
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body.encode()})
