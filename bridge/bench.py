@@ -2,28 +2,33 @@
 
 Measured, in this process, with the real loop, client and simulated handle:
 - `loop_hz_median`: median of the loop iterations counted in each 1-s window;
-- `loop_period_ms_p99` (and median): iteration start to iteration start;
+- `loop_period_ms_p99` (and median, max): iteration start to iteration start;
 - `setpoint_age_ms_p99` (and median): server send time (`tick.sent_s`) to the first loop
   iteration using that tick (same clock on loopback);
 - `watchdog_zero_ms`: from SIGKILL of the server process (the connection dies with it) to the
-  first loop iteration rendering exactly zero force; worst of `kills` repetitions;
+  first loop iteration rendering exactly zero force (worst of the kills);
 - `watchdog_stall_zero_ms`: from SIGSTOP of the server (connection kept, no more ticks) to zero
-  force, i.e. the 200 ms watchdog plus its ramp.
+  force, i.e. the 200 ms watchdog plus its ramp;
+- `baseline_loop_period_ms_p99`: a bare sleep-paced loop in the same run (the machine's floor).
 
-The server is a process the bench can kill: by default `python -m bridge.testpeer` (reported as
-`"server": "test-peer"`), or any command given with `--server-cmd` that prints `ready PORT`.
+Servers (`against`): `socnav` runs `socnav serve` (server.live.loadtest.ServerProcess) on its
+own SQLite database, enrols demo participants until one's first hall trial is a haptic
+condition, has a minimal browser acknowledge frames, and starts the trial with the simulated
+grip; `test-peer` runs `python -m bridge.testpeer` (scripted v_opt, haptics on). The JSON's
+`server` key says which one was measured.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import signal
 import statistics
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 
 from bridge.devices.sim import Hand, SimDevice
 from bridge.runner import BridgeRunner, RunnerOptions
@@ -36,22 +41,7 @@ def _pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
 
 
-@dataclass
-class _Peer:
-    proc: subprocess.Popen
-    port: int
-
-
-def _start_peer(cmd: list[str]) -> _Peer:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    line = proc.stdout.readline() if proc.stdout else ""
-    if not line.startswith("ready "):
-        proc.kill()
-        raise RuntimeError(f"server command did not print 'ready PORT': {line!r}")
-    return _Peer(proc, int(line.split()[1]))
-
-
-async def _until(cond, timeout_s: float, poll_s: float = 0.0005) -> bool:
+async def _until(cond: Callable[[], bool], timeout_s: float, poll_s: float = 0.0005) -> bool:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
         if cond():
@@ -76,81 +66,129 @@ def baseline_loop(seconds: float = 3.0, period_s: float = 0.001) -> list[float]:
     return periods
 
 
-def run_bench(
-    duration_s: float = 10.0, kills: int = 3, server_cmd: list[str] | None = None
-) -> dict:
-    """Run the measurement; returns the JSON object (see the module docstring)."""
-    base = baseline_loop()
-    cmd = server_cmd or [sys.executable, "-m", "bridge.testpeer", "--port", "0"]
-    peer = _start_peer(cmd)
+class _Browser:
+    """A minimal participant page: acknowledges frames, keeps the last trial status."""
+
+    def __init__(self, base_url: str, token: str) -> None:
+        self.url = base_url.replace("http://", "ws://") + f"/ws/session/{token}"
+        self.status = ""
+
+    async def run(self, stop: asyncio.Event) -> None:
+        import websockets
+
+        from server.live.protocol import unpack_frame_header
+
+        try:
+            async with websockets.connect(self.url, max_size=2**22, compression=None) as ws:
+                while not stop.is_set():
+                    try:
+                        msg = await asyncio.wait_for(ws.recv(), timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    if isinstance(msg, bytes):
+                        seq = unpack_frame_header(msg)[0]
+                        await ws.send(json.dumps({"type": "ack", "seq": seq}))
+                    else:
+                        obj = json.loads(msg)
+                        if obj.get("type") == "trial":
+                            self.status = str(obj.get("status"))
+        except Exception:  # the server was killed: the bench measures that on purpose
+            return
+
+
+async def _measure(runner: BridgeRunner, duration_s: float, result: dict) -> None:
+    loop = runner.loop
+    loop.periods_s.clear()
+    loop.setpoint_ages_s.clear()
+    loop.step_s.clear()
+    counts: list[int] = []
+    t_next = time.monotonic() + 1.0
+    n0 = loop.iterations
+    while len(counts) < max(1, round(duration_s)):
+        await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+        n1 = loop.iterations
+        counts.append(n1 - n0)
+        n0 = n1
+        t_next += 1.0
+    periods = [p * 1000.0 for p in loop.periods_s]
+    ages = [a * 1000.0 for a in loop.setpoint_ages_s]
+    result.update(
+        duration_s=float(len(counts)),
+        loop_hz_median=float(statistics.median(counts)),
+        loop_period_ms_median=round(statistics.median(periods), 4),
+        loop_period_ms_p99=round(_pct(periods, 0.99), 4),
+        loop_period_ms_max=round(max(periods), 4),
+        setpoint_age_ms_median=round(statistics.median(ages), 3) if ages else None,
+        setpoint_age_ms_p99=round(_pct(ages, 0.99), 3) if ages else None,
+        loop_step_us_median=round(statistics.median(loop.step_s) * 1e6, 1),
+        realtime_priority=loop.realtime_priority,
+        ticks_used=len(ages),
+        states_sent=runner.client.stats.states_sent,
+    )
+
+
+def _forcing(runner: BridgeRunner) -> Callable[[], bool]:
+    return lambda: abs(runner.loop.output.fx_n) + abs(runner.loop.output.fy_n) > 0.2
+
+
+async def _stall_then_kill(
+    runner: BridgeRunner, pid: int, result: dict, kill: Callable[[], None]
+) -> float:
+    """SIGSTOP (watchdog) then SIGCONT; then kill(); returns the kill-to-zero time (ms)."""
+    loop = runner.loop
+    if not await _until(_forcing(runner), 5.0, 0.01):
+        raise RuntimeError("no force before the stall test")
+    await asyncio.sleep(0.2)
+    t_stop = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
+    result["watchdog_stall_zero_ms"] = (
+        round((loop.zero_since_mono - t_stop) * 1000.0, 2) if ok else None
+    )
+    os.kill(pid, signal.SIGCONT)
+    if not await _until(_forcing(runner), 5.0, 0.01):
+        raise RuntimeError("force did not come back after SIGCONT")
+    await asyncio.sleep(0.3)
+    t_kill = time.monotonic()
+    kill()
+    ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
+    return round((loop.zero_since_mono - t_kill) * 1000.0, 2) if ok else 1e9
+
+
+def _bench_test_peer(duration_s: float, kills: int, result: dict) -> SimDevice:
+    cmd = [sys.executable, "-m", "bridge.testpeer", "--port", "0"]
+
+    def start(port: int = 0) -> tuple[subprocess.Popen, int]:
+        proc = subprocess.Popen([*cmd[:-1], str(port)], stdout=subprocess.PIPE, text=True)
+        line = proc.stdout.readline() if proc.stdout else ""
+        if not line.startswith("ready "):
+            proc.kill()
+            raise RuntimeError(f"test peer did not start: {line!r}")
+        return proc, int(line.split()[1])
+
+    proc, port = start()
     dev = SimDevice(Hand("still"))
     runner = BridgeRunner(
-        RunnerOptions(server=f"http://127.0.0.1:{peer.port}", token="bench", device="sim"),
-        device=dev,
+        RunnerOptions(server=f"http://127.0.0.1:{port}", token="bench", device="sim"), device=dev
     )
-    runner.client.backoff.initial_s = 0.05
-    runner.client.backoff.max_s = 0.2
-    loop = runner.loop
-    result: dict = {"server": "test-peer" if server_cmd is None else " ".join(cmd)}
-
-    def forcing() -> bool:
-        return abs(loop.output.fx_n) + abs(loop.output.fy_n) > 0.2
+    runner.client.backoff.initial_s, runner.client.backoff.max_s = 0.05, 0.2
+    result["server"] = "test-peer"
 
     async def scenario() -> None:
-        nonlocal peer
+        nonlocal proc
         stop = asyncio.Event()
         task = asyncio.create_task(runner.serve(stop))
-        if not await _until(forcing, 5.0, 0.01):
-            raise RuntimeError("no force from the server within 5 s")
+        if not await _until(_forcing(runner), 5.0, 0.01):
+            raise RuntimeError("no force from the test peer within 5 s")
         await asyncio.sleep(0.5)
-        loop.periods_s.clear()
-        loop.setpoint_ages_s.clear()
-        counts: list[int] = []
-        t_next = time.monotonic() + 1.0
-        n0 = loop.iterations
-        while len(counts) < max(1, round(duration_s)):
-            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
-            n1 = loop.iterations
-            counts.append(n1 - n0)
-            n0 = n1
-            t_next += 1.0
-        periods = [p * 1000.0 for p in loop.periods_s]
-        ages = [a * 1000.0 for a in loop.setpoint_ages_s]
-        result.update(
-            duration_s=float(len(counts)),
-            loop_hz_median=float(statistics.median(counts)),
-            loop_period_ms_median=round(statistics.median(periods), 4),
-            loop_period_ms_p99=round(_pct(periods, 0.99), 4),
-            loop_period_ms_max=round(max(periods), 4),
-            setpoint_age_ms_median=round(statistics.median(ages), 3),
-            setpoint_age_ms_p99=round(_pct(ages, 0.99), 3),
-            loop_step_us_median=round(statistics.median(loop.step_s) * 1e6, 1),
-            baseline_loop_period_ms_p99=round(_pct(base, 0.99), 4),
-            realtime_priority=loop.realtime_priority,
-            ticks_used=len(ages),
-            states_sent=runner.client.stats.states_sent,
-        )
-        # Silent server: SIGSTOP keeps the socket open but no more ticks come.
-        t_stop = time.monotonic()
-        os.kill(peer.proc.pid, signal.SIGSTOP)
-        ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
-        result["watchdog_stall_zero_ms"] = (
-            round((loop.zero_since_mono - t_stop) * 1000.0, 2) if ok else None
-        )
-        os.kill(peer.proc.pid, signal.SIGCONT)
-        # Crash: SIGKILL the server; the kernel closes the connection.
-        kill_ms: list[float] = []
+        await _measure(runner, duration_s, result)
+        kill_ms = []
         for i in range(kills):
-            if not await _until(forcing, 5.0, 0.01):
-                raise RuntimeError("force did not come back after a restart")
-            await asyncio.sleep(0.3)
-            t_kill = time.monotonic()
-            os.kill(peer.proc.pid, signal.SIGKILL)
-            ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
-            kill_ms.append(round((loop.zero_since_mono - t_kill) * 1000.0, 2) if ok else 1e9)
-            peer.proc.wait()
+            p = proc
+            kill_ms.append(await _stall_then_kill(runner, p.pid, result, p.kill))
+            p.wait()
             if i < kills - 1:
-                peer = _start_peer([*cmd[:-1], str(peer.port)] if cmd[-2:-1] == ["--port"] else cmd)
+                proc, _ = start(port)
         result["watchdog_zero_ms"] = max(kill_ms)
         result["watchdog_zero_ms_each"] = kill_ms
         result["reconnects"] = runner.client.stats.connects - 1
@@ -162,8 +200,85 @@ def run_bench(
         asyncio.run(scenario())
     finally:
         runner.stop()
-        if peer.proc.poll() is None:
-            peer.proc.kill()
-            peer.proc.wait()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return dev
+
+
+def _bench_socnav(duration_s: float, result: dict) -> SimDevice:
+    from server.live.loadtest import Experimenter, ServerProcess, walk_to_first_hall_trial
+
+    result["server"] = "socnav serve"
+    srv = ServerProcess(shards=1).start()
+    dev = SimDevice(Hand("push:0.5,0.3"))
+    try:
+        ex = Experimenter(srv.base_url)
+
+        async def attempt(token: str) -> bool:
+            """Drive this participant's first trial; measure if it is a haptic condition."""
+            runner = BridgeRunner(
+                RunnerOptions(server=srv.base_url, token=token, device="sim"), device=dev
+            )
+            browser = _Browser(srv.base_url, token)
+            stop = asyncio.Event()
+            tasks = [
+                asyncio.create_task(runner.serve(stop)),
+                asyncio.create_task(browser.run(stop)),
+            ]
+            runner.start()
+
+            def tick_haptic() -> bool:
+                tick = runner.box.snapshot()[0]
+                return bool(tick and tick.haptic_enabled)
+
+            try:
+                if not await _until(lambda: runner.box.snapshot()[0] is not None, 10.0, 0.01):
+                    raise RuntimeError("no tick from the server within 10 s")
+                await asyncio.sleep(0.5)
+                dev.press_grip()
+                if not await _until(tick_haptic, 3.0, 0.01):
+                    return False
+                await asyncio.sleep(0.5)
+                await _measure(runner, duration_s, result)
+                result["watchdog_zero_ms"] = await _stall_then_kill(
+                    runner, srv.proc.pid, result, srv.kill
+                )
+                result["watchdog_zero_ms_each"] = [result["watchdog_zero_ms"]]
+                return True
+            finally:
+                stop.set()
+                await asyncio.gather(*tasks, return_exceptions=True)
+                runner.stop()
+
+        async def scenario() -> None:
+            for n in range(1, 7):
+                token = ex.enrol()
+                await asyncio.to_thread(walk_to_first_hall_trial, srv.base_url, token)
+                if await attempt(token):
+                    result["participants_tried"] = n
+                    return
+                dev.open()  # the next attempt reuses the device
+            raise RuntimeError("no haptic condition among the first trials of 6 participants")
+
+        asyncio.run(scenario())
+    finally:
+        srv.stop()
+        srv._tmp.cleanup()
+    dev.close()
+    return dev
+
+
+def run_bench(duration_s: float = 10.0, kills: int = 3, against: str = "socnav") -> dict:
+    """Run the measurement; returns the JSON object (see the module docstring)."""
+    base = baseline_loop()
+    result: dict = {}
+    if against == "socnav":
+        dev = _bench_socnav(duration_s, result)
+    elif against == "test-peer":
+        dev = _bench_test_peer(duration_s, kills, result)
+    else:
+        raise ValueError(f"against: unknown server {against!r} (socnav, test-peer)")
+    result["baseline_loop_period_ms_p99"] = round(_pct(base, 0.99), 4)
     result["force_after_exit_n"] = list(dev.force_n)
     return result

@@ -167,6 +167,10 @@ class SimDevice(Device):
             status="ok",
         )
 
+    def press_grip(self, duration_s: float = 0.1) -> None:
+        """Press the grip button now, for `duration_s` (a scripted start press)."""
+        self.hand.press(self._clock() - self._t0, duration_s)
+
     def close(self) -> None:
         self.force_n = (0.0, 0.0)
         self._open = False

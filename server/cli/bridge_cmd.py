@@ -19,30 +19,23 @@ app.command(
 def bench_bridge(
     json_out: Annotated[bool, typer.Option("--json", help="Print the JSON object.")] = False,
     duration: Annotated[float, typer.Option("--duration", help="Seconds measured.")] = 10.0,
-    kills: Annotated[int, typer.Option("--kills", help="Server kills for the watchdog.")] = 3,
-    server_cmd: Annotated[
-        str | None,
+    kills: Annotated[
+        int, typer.Option("--kills", help="Server kills for the watchdog (test-peer only).")
+    ] = 3,
+    against: Annotated[
+        str,
         typer.Option(
-            "--server-cmd",
-            help="Command starting a killable device-channel server that prints 'ready PORT' "
-            "(default: the bridge's protocol test peer).",
+            "--against",
+            help="socnav (a `socnav serve` process, real trial) or test-peer (bridge/testpeer.py).",
         ),
-    ] = None,
+    ] = "test-peer",
 ) -> None:
     """Force loop rate and period, setpoint age and watchdog time with the sim device."""
-    import shlex
-
     from bridge.bench import run_bench
 
     if duration < 10.0:
-        typer.echo(
-            "bench bridge: --duration below 10 s is not the contract; running anyway", err=True
-        )
-    result = run_bench(
-        duration_s=duration,
-        kills=max(1, kills),
-        server_cmd=shlex.split(server_cmd) if server_cmd else None,
-    )
+        typer.echo("bench bridge: the contract measures at least 10 s", err=True)
+    result = run_bench(duration_s=duration, kills=max(1, kills), against=against)
     if json_out:
         print_json(result)
     else:
