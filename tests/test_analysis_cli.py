@@ -113,13 +113,26 @@ def test_bad_input_fails_with_the_line(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
-def test_study_is_not_available_yet_and_sources_are_exclusive(tmp_path: Path) -> None:
-    code, _, stderr = analyze("--study", "demo", "--out", str(tmp_path))
-    assert code == 2 and "not available yet" in stderr
+def test_sources_are_exclusive(tmp_path: Path) -> None:
     code, _, stderr = analyze("--out", str(tmp_path))
     assert code == 2 and "--from-csv" in stderr
     code, _, stderr = analyze("--study", "demo", "--from-csv", "x.csv", "--out", str(tmp_path))
     assert code == 2 and "not both" in stderr
+
+
+def test_study_errors_are_clear(tmp_path: Path, monkeypatch) -> None:
+    """--study goes through server.analysis.dataset.load_study (the database loader)."""
+    from server.db.engine import upgrade
+
+    monkeypatch.setenv("DATABASE_URL", f"sqlite:///{tmp_path / 'empty.db'}")
+    code, _, stderr = analyze("--study", "demo", "--out", str(tmp_path / "o"))
+    assert code == 2 and "is it migrated" in stderr
+    url = f"sqlite:///{tmp_path / 'migrated.db'}"
+    upgrade(url)
+    monkeypatch.setenv("DATABASE_URL", url)
+    code, _, stderr = analyze("--study", "no-such-study", "--out", str(tmp_path / "o"))
+    assert code == 2 and "no study named 'no-such-study'" in stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_socnav_script_runs_analyze(tmp_path: Path) -> None:

@@ -11,7 +11,6 @@ import pytest
 from server.analysis.config import ConfigError, load_config, parse_config
 from server.analysis.dataset import (
     DatasetError,
-    load_study,
     read_measures_csv,
     read_rankings_csv,
 )
@@ -94,6 +93,10 @@ def test_config_mapping_sets_conditions_and_rejects_other_values() -> None:
         measure_matrices(bad, config)
     ok = [*rows, Observation("p", "B", "fa", math.nan, "m.csv line 9")]  # missing is fine
     assert measure_matrices(ok, config)
+    unseen = parse_config({"measures": {"fa": {"conditions": ["A", "C", "D"]}}})
+    summary = build_summary(rows, config=unseen)  # D has no data: every participant dropped
+    assert summary["conditions"] == ["A", "C", "B", "D"]
+    assert summary["measures"]["fa"]["n"] == 0 and summary["measures"]["fa"]["dropped"] == ["p"]
 
 
 def write(tmp_path: Path, text: str, name: str = "m.csv") -> Path:
@@ -153,11 +156,6 @@ def test_config_errors_name_the_field(tmp_path: Path) -> None:
     assert load_config(toml).measures["x"].negative is True
     with pytest.raises(ConfigError, match="not valid json"):
         load_config(write(tmp_path, "{", "c.json"))
-
-
-def test_load_study_is_not_available_yet() -> None:
-    with pytest.raises(NotImplementedError, match="not available yet"):
-        load_study("demo")
 
 
 def test_empty_condition_is_a_participant_level_measure() -> None:

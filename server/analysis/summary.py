@@ -195,8 +195,11 @@ def build_summary(
 ) -> dict[str, Any]:
     """summary.json as a dict: per measure and per ranking criterion (see module docstring)."""
     observations, participant_level = split_participant_level(observations)
+    mapped = (
+        [c for spec in config.measures.values() for c in spec.conditions or []] if config else []
+    )
     conditions = ordered_unique(
-        [o.condition for o in observations] + [r.condition for r in rankings],
+        [o.condition for o in observations] + [r.condition for r in rankings] + mapped,
         config.conditions if config else None,
     )
     matrices = measure_matrices(observations, config, conditions) if observations else []

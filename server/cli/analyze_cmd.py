@@ -66,10 +66,16 @@ def analyze(
         _fail("give --from-csv FILE (and/or --rankings FILE) or --study NAME")
     try:
         if study:
+            from sqlalchemy.exc import SQLAlchemyError
+
             try:
                 data = dataset.load_study(study)
-            except NotImplementedError as exc:
-                _fail(str(exc))
+            except SQLAlchemyError as exc:
+                first = str(exc).splitlines()[0]
+                _fail(
+                    f"cannot read study {study!r} from the database ({first}); is it migrated "
+                    "(socnav db upgrade) and is DATABASE_URL right?"
+                )
             observations, entries, cfg = data.observations, data.rankings, data.config
         else:
             observations = dataset.read_measures_csv(from_csv) if from_csv else []
