@@ -211,3 +211,32 @@ def test_familiarization_ends_on_ready_even_before_driving(client, sessions, stu
     learning = store.current_trial_sync(p["token"])
     with pytest.raises(StudyError):  # other trials must have been started to finish
         store.finish_trial_sync(learning.uid, {})
+
+
+def test_non_finite_and_numpy_values_are_stored_as_json(running, store, sessions):
+    _, spec = running
+    metrics = {
+        "min_clearance_m": math.inf,
+        "mean": np.float32(1.5),
+        "n": np.int64(3),
+        "bad": math.nan,
+        "per_band_s": np.array([1.0, 2.0]),
+        "tier": ("a", "b"),
+    }
+    store.append_events(
+        spec.uid,
+        [TrialEvent(0.1, "intrusion", {"clearance_m": np.float64(0.4), "ped": np.int32(2)})],
+    )
+    store.finish_trial_sync(spec.uid, metrics)
+    with sessions() as db:
+        t = db.scalar(select(Trial).where(Trial.uid == spec.uid))
+        assert t.metrics == {
+            "min_clearance_m": None,
+            "mean": 1.5,
+            "n": 3,
+            "bad": None,
+            "per_band_s": [1.0, 2.0],
+            "tier": ["a", "b"],
+        }
+        (e,) = db.scalars(select(Event).where(Event.trial_id == t.id)).all()
+        assert e.detail == {"clearance_m": 0.4, "ped": 2}

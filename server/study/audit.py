@@ -17,6 +17,7 @@ from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
 from server.db.models import AuditLog, utcnow
+from server.study.jsonsafe import json_safe
 
 GENESIS = "0" * 64
 _PG_LOCK_KEY = 0x50C7A0D1
@@ -60,7 +61,7 @@ def append(
     seq = 1 if last is None else last.seq + 1
     prev = GENESIS if last is None else last.hash
     at = utcnow()
-    detail = json.loads(json.dumps(detail or {}, default=str))
+    detail = json_safe(detail or {})
     entry = AuditLog(
         seq=seq,
         at=at,

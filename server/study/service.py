@@ -30,6 +30,7 @@ from server.db.models import (
 )
 from server.live.seam import TrialSpec
 from server.study.config import StudyConfig
+from server.study.jsonsafe import json_safe
 from server.study.protocol import (
     ConsentStep,
     DoneStep,
@@ -475,7 +476,7 @@ def finish_trial(session: Session, uid: str, metrics: dict[str, Any]) -> Trial:
     t = trial_by_uid(session, uid)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
-    metrics = json.loads(json.dumps(metrics, default=float))
+    metrics = json_safe(metrics)
     if t.status in ("completed", "invalidated", "interrupted"):
         t.metrics = {**(t.metrics or {}), **metrics}
         return t

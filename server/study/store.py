@@ -26,6 +26,7 @@ from server.db.engine import make_sessionmaker
 from server.db.models import Event, Sample, Trial
 from server.live.seam import TickSample, TrialEvent, TrialSpec
 from server.study import service
+from server.study.jsonsafe import json_safe
 
 
 def _f(x: float) -> float:
@@ -71,7 +72,7 @@ def sample_row(trial_id: int, s: TickSample) -> dict[str, Any]:
 
 def event_key(e: TrialEvent) -> str:
     """The dedup key of an event: sha256 of (t_s, kind, detail) in canonical JSON."""
-    body = json.dumps([round(float(e.t_s), 6), e.kind, e.detail], sort_keys=True, default=str)
+    body = json.dumps([round(float(e.t_s), 6), e.kind, json_safe(e.detail)], sort_keys=True)
     return hashlib.sha256(body.encode()).hexdigest()
 
 
@@ -174,7 +175,7 @@ class DbTrialStore:
                     "trial_id": tid,
                     "t_s": float(e.t_s),
                     "kind": e.kind[:32],
-                    "detail": json.loads(json.dumps(e.detail, default=str)),
+                    "detail": json_safe(e.detail),
                     "dedup_key": event_key(e),
                 }
                 for e in events
