@@ -157,8 +157,12 @@ def test_seed_demo_is_idempotent(sessions, study_app):
     a = seed_demo(sessions, "seed-secret-key-1")
     b = seed_demo(sessions, "seed-secret-key-1")
     assert a.study_id == b.study_id and a.password == b.password and not b.created
+    assert len(a.participant_links) == 1 and a.participant_links == b.participant_links
+    assert a.participant_links[0].startswith("/p/")
     with TestClient(study_app) as c:
         r = c.post("/api/admin/login", json={"username": a.username, "password": a.password})
         assert r.status_code == 200
         studies = c.get("/api/admin/studies").json()
         assert sum(s["id"] == a.study_id for s in studies) == 1
+        token = a.participant_links[0].removeprefix("/p/")
+        assert c.get(f"/api/p/{token}/state").json()["step"]["kind"] == "consent"

@@ -1,4 +1,5 @@
-"""Seed the demo study (the paper's, server/study/demo_study.json) and a demo experimenter.
+"""Seed the demo study (the paper's, server/study/demo_study.json), a demo experimenter and, when
+the demo study has nobody yet, one demo participant.
 
 Idempotent: a second run finds both and changes nothing. The demo password is derived from the
 app's secret key, so `./socnav serve` can print the same login every time without storing it.
@@ -15,7 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.auth import hash_password, verify_password
 from server.db.models import ExperimenterUser, Study
-from server.study import audit
+from server.study import audit, service
 from server.study.config import load_demo_config
 
 DEMO_STUDY_NAME = "demo: multimodal shared autonomy (paper)"
@@ -28,6 +29,8 @@ class DemoInfo:
     username: str
     password: str
     created: bool
+    participant_links: list[str]
+    """Paths "/p/{token}" of the demo study's participants who can still take part."""
 
 
 def demo_password(secret_key: str) -> str:
@@ -65,5 +68,21 @@ def seed_demo(sessions: sessionmaker[Session], secret_key: str) -> DemoInfo:
         elif not verify_password(user.password_hash, password):
             user.password_hash = hash_password(password)  # the secret key changed
             audit.append(db, "system:seed", "user_password_reset", f"user:{DEMO_USERNAME}")
+        if not study.participants:
+            p = service.enrol(db, study)
+            audit.append(
+                db,
+                "system:seed",
+                "participant_enrol",
+                f"participant:{p.id}",
+                {"code": p.code, "williams_row": p.williams_row},
+            )
+            created = True
         db.commit()
-        return DemoInfo(study.id, DEMO_USERNAME, password, created)
+        db.refresh(study)
+        links = [
+            f"/p/{p.token}"
+            for p in sorted(study.participants, key=lambda p: p.id)
+            if p.status in ("enrolled", "active")
+        ]
+        return DemoInfo(study.id, DEMO_USERNAME, password, created, links)
