@@ -43,6 +43,7 @@ def test_from_csv_writes_summary_tables_and_figures(tmp_path: Path) -> None:
     assert "socnav-table1" in report and "socnav-table2" in report
     assert '<img src="preference.svg"' in report
     assert "skill_confidence: M = 5.07" in report
+    assert "cooperation: H vs V-T, V = 7.5, n = 14, p = 0.047 (significant)" in report
     for m in summary["measures"].values():
         assert {"conditions", "n", "mean", "sd", "friedman", "posthoc"} <= set(m)
         assert set(m["friedman"]) >= {"statistic", "df", "p", "kendall_w"}

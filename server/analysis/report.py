@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from server.analysis.figures import rank_distribution_figure
-from server.analysis.tables import table1_html, table2_html, write_tables
+from server.analysis.tables import format_p, table1_html, table2_html, write_tables
 
 
 def slug(name: str) -> str:
@@ -34,6 +34,15 @@ def report_html(summary: dict[str, Any], figures: list[str]) -> str:
     ]
     if summary["measures"]:
         parts += ["<h2>Table I</h2>", table1_html(summary)]
+        parts.append("<h3>Post-hoc Wilcoxon signed-rank tests, Bonferroni p &lt; 0.1</h3><ul>")
+        for m in summary["measures"].values():
+            for ph in m["posthoc"]:
+                if ph["significance"]:
+                    pair = f"{m['label']}: {ph['a']} vs {ph['b']}"
+                    text = f"{html.escape(pair)}, V = {ph['statistic']:g}, n = {ph['n']}, "
+                    text += f"{format_p(ph['p_bonferroni'])} ({ph['significance']})"
+                    parts.append(f"<li>{text}</li>")
+        parts.append("</ul><p>All comparisons: posthoc.csv.</p>")
     if summary.get("participant_measures"):
         parts.append("<h2>Measures taken once per participant</h2><ul>")
         for m in summary["participant_measures"].values():
