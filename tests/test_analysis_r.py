@@ -100,3 +100,28 @@ def test_cell_means_reproduce_r_ties() -> None:
     (ph,) = [p for p in m["posthoc"] if (p["a"], p["b"]) == ("H", "V-B")]
     assert ph["method"] == "exact"
     assert ph["n"] == 15
+
+
+EXACT_REFERENCE = HERE / "r" / "exact_conditional_output.csv"
+
+
+@cache
+def exact_summary_of(file: str) -> dict:
+    return build_summary(read_measures_csv(DATA / file), exact=True)
+
+
+def exact_rows() -> list[dict[str, str]]:
+    with EXACT_REFERENCE.open(encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.mark.parametrize(
+    "row", exact_rows(), ids=lambda r: f"{r['file']}:{r['measure']}:{r['a']}-{r['b']}"
+)
+def test_exact_option_matches_coin(row: dict[str, str]) -> None:
+    """--exact equals coin::wilcoxsign_test(distribution = "exact", zero.method = "Wilcoxon"),
+    also with ties and zeros (tests/r/exact_conditional.R, R 4.2.2 + Debian's r-cran-coin)."""
+    m = exact_summary_of(row["file"])["measures"][row["measure"]]
+    (ph,) = [p for p in m["posthoc"] if (p["a"], p["b"]) == (row["a"], row["b"])]
+    assert ph["method"] == "exact-conditional"
+    assert same_4_significant(ph["p"], row["p_exact"])
