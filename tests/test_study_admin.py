@@ -166,3 +166,12 @@ def test_seed_demo_is_idempotent(sessions, study_app):
         assert sum(s["id"] == a.study_id for s in studies) == 1
         token = a.participant_links[0].removeprefix("/p/")
         assert c.get(f"/api/p/{token}/state").json()["step"]["kind"] == "consent"
+
+
+def test_answers_listing(admin, client, sessions, study, enrol):
+    p = enrol(study["id"])
+    fast_forward(sessions, p["token"], lambda s: s.id == "done")
+    got = admin.get(f"/api/admin/participants/{p['id']}/answers").json()
+    assert len(got["questionnaire"]) == 36 and got["skill_confidence"] == 4
+    assert len(got["rankings"]) == 22
+    assert {a["value"] for a in got["questionnaire"]} == {4, None}

@@ -28,7 +28,10 @@ from server.db.models import (
     ExperimenterUser,
     InterviewNote,
     Participant,
+    QuestionnaireAnswer,
+    Ranking,
     Sample,
+    SkillConfidence,
     Study,
     Trial,
 )
@@ -419,6 +422,45 @@ def replace(
 def list_trials(participant_id: int, db: Session = Depends(get_db)):
     p = _get(db, Participant, participant_id, "participant")
     return [trial_json(db, t) for t in p.trials]
+
+
+@router.get("/participants/{participant_id}/answers", dependencies=authed)
+def list_answers(participant_id: int, db: Session = Depends(get_db)):
+    """Everything the participant answered: post-block items, skill confidence, rankings."""
+    _get(db, Participant, participant_id, "participant")
+    qs = db.scalars(
+        select(QuestionnaireAnswer)
+        .where(QuestionnaireAnswer.participant_id == participant_id)
+        .order_by(QuestionnaireAnswer.id)
+    )
+    rs = db.scalars(
+        select(Ranking)
+        .where(Ranking.participant_id == participant_id)
+        .order_by(Ranking.criterion, Ranking.rank)
+    )
+    sc = db.scalar(select(SkillConfidence).where(SkillConfidence.participant_id == participant_id))
+    return {
+        "questionnaire": [
+            {
+                "block": a.block,
+                "condition": a.condition,
+                "item": a.item_id,
+                "item_version": a.item_version,
+                "value": a.value,
+            }
+            for a in qs
+        ],
+        "skill_confidence": sc.value if sc else None,
+        "rankings": [
+            {
+                "criterion": r.criterion,
+                "condition": r.condition,
+                "rank": r.rank,
+                "initial_position": r.initial_position,
+            }
+            for r in rs
+        ],
+    }
 
 
 @router.get("/trials/{uid}", dependencies=authed)
