@@ -138,3 +138,16 @@ def test_pairwise_covers_every_pair_once_in_condition_order() -> None:
     assert [(r.a, r.b) for r in results] == list(itertools.combinations(names, 2))
     for r in results:
         assert r.p_bonferroni == pytest.approx(min(1.0, 15 * r.p))
+
+
+def test_kendall_w_equals_the_tie_corrected_concordance_formula() -> None:
+    """W = Q / (n (k - 1)) is Kendall's tie-corrected W = 12 S / (n^2 (k^3 - k) - n sum T)
+    (irr::kendall(correct = TRUE)), S the squared deviations of the rank sums, T = t^3 - t."""
+    rng = np.random.default_rng(9)
+    data = rng.integers(1, 6, size=(12, 5)).astype(float)
+    n, k = data.shape
+    ranks = np.vstack([sps.rankdata(row) for row in data])
+    s = float(np.sum((ranks.sum(axis=0) - n * (k + 1) / 2) ** 2))
+    ties = sum(float(np.sum(c**3 - c)) for c in (np.unique(r, return_counts=True)[1] for r in data))
+    w = 12 * s / (n**2 * (k**3 - k) - n * ties)
+    assert stats.friedman(data).kendall_w == pytest.approx(w, rel=1e-12)
