@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from sim.geometry import distance_field
+from sim.geometry import distance_field, obstacles_signed_distance
 from sim.layout import Layout, load_layout
 from sim.pedestrians import Crowd, CrowdSpec, SocialForceParams
 from sim.physics import Physics
@@ -27,6 +27,10 @@ from sim.scenario import Scenario, load_scenario, spawn
 from sim.state import DT_S, Command, Contact, RobotState, WorldState, frozen_array
 
 _ZERO = Command(0.0, 0.0)
+ROBOT_CONTACT_DEPTH_M = 0.004
+"""How far the robot may press into a wall or table (so that the contact registers)."""
+CONTACT_TOLERANCE_M = 0.005
+"""Bodies closer than this (edge to edge) count as touching in `WorldState.contacts`."""
 _SDF_MARGIN_M = 0.002
 """Covers the distance field's bilinear error at convex corners (below a millimetre)."""
 
@@ -97,7 +101,7 @@ class World:
         v, w = limit_command(active, self._v, self._omega, DT_S, self.limits)
         x, y, th = self._pose
         x1, y1, th1 = unicycle_step(x, y, th, v, w, DT_S)
-        chord = ((x1 - x) / DT_S, (y1 - y) / DT_S)
+        chord = self._robot_safe_velocity(x, y, (x1 - x) / DT_S, (y1 - y) / DT_S)
         ped_vel = self.crowd.velocities(
             self._ped_pos, self._ped_vel, np.array((x, y)), self._robot_vel, DT_S
         )
@@ -109,9 +113,50 @@ class World:
         self._v, self._omega = v, w
         self._ped_pos, self._ped_vel = ped_pos, ped_vel
         self._tick += 1
-        contacts = tuple(Contact(kind, oid) for kind, oid in self.physics.robot_contacts())
+        contacts = tuple(Contact(kind, oid) for kind, oid in self._robot_contacts())
         self._state = self._snapshot(active, contacts)
         return self._state
+
+    def _robot_safe_velocity(self, x: float, y: float, vx: float, vy: float) -> tuple[float, float]:
+        """The robot's step velocity, its approach to walls and tables capped so that it
+        sinks at most ROBOT_CONTACT_DEPTH_M into them (pymunk then reports the contact and
+        pushes back; setting velocities every step would otherwise let the base press in)."""
+        d, g = self._sdf.distance_and_gradient(np.array([[x, y]]))
+        clearance = float(d[0]) - self.limits.radius_m
+        if clearance > 0.1:
+            return vx, vy
+        gx, gy = float(g[0, 0]), float(g[0, 1])
+        norm = math.hypot(gx, gy)
+        if norm < 1e-9:
+            return vx, vy
+        nx, ny = gx / norm, gy / norm
+        vn = vx * nx + vy * ny
+        allowed = -max(clearance + ROBOT_CONTACT_DEPTH_M, 0.0) / DT_S
+        if vn < allowed:
+            vx -= (vn - allowed) * nx
+            vy -= (vn - allowed) * ny
+        return vx, vy
+
+    def _robot_contacts(self) -> list[tuple[str, str]]:
+        """Pymunk's arbiters of the robot, plus everything within CONTACT_TOLERANCE_M of it."""
+        found = set(self.physics.robot_contacts())
+        x, y, _ = self._pose
+        r = self.limits.radius_m
+        xy = np.array([[x, y]])
+        if float(self._sdf.distance_m(xy)[0]) - r <= CONTACT_TOLERANCE_M + 0.02:
+            per = obstacles_signed_distance(xy, self.layout.obstacles)[0] - r
+            found |= {
+                ("obstacle", o.id)
+                for o, d in zip(self.layout.obstacles, per, strict=True)
+                if d <= CONTACT_TOLERANCE_M
+            }
+        if self.crowd.n:
+            gap = np.hypot(self._ped_pos[:, 0] - x, self._ped_pos[:, 1] - y)
+            gap -= self.crowd.radius_m + r
+            found |= {
+                ("pedestrian", str(int(k))) for k in np.nonzero(gap <= CONTACT_TOLERANCE_M)[0]
+            }
+        return sorted(found)
 
     def _keep_out_of_obstacles(self, pos: np.ndarray, vel: np.ndarray) -> None:
         """Project pedestrians that pymunk let sink into a wall or table (pushed by others;

@@ -67,6 +67,7 @@ class Crowd:
         self.finder = NeighbourFinder(n + 1, params.neighbour_cutoff_m)
         self._agent_pos = np.zeros((n + 1, 2))
         self._agent_vel = np.zeros((n + 1, 2))
+        self._agent_radius = np.append(self.radius_m, robot_radius_m)
 
     def targets(self) -> np.ndarray:
         """The current waypoint of every pedestrian, (N, 2) m."""
@@ -124,7 +125,7 @@ class Crowd:
         ap[n] = robot_xy_m
         av[:n] = vel_mps
         av[n] = robot_vel_mps
-        f += social_force(ap, av, self.weight, n, p, self.finder.pairs(ap))
+        f += social_force(ap, av, self.weight, n, p, self.finder.pairs(ap), self._agent_radius)
         f += group_force(pos_m, direction, self.radius_m, self.groups, p)
         v = vel_mps + f * dt_s
         speed = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)

@@ -48,6 +48,7 @@ def social_force(
     n_receivers: int,
     p: SocialForceParams,
     pairs: tuple[np.ndarray, np.ndarray],
+    radius_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """Sum of the Moussaid 2009 interactions over agent pairs: a (n_receivers, 2) force.
 
@@ -55,12 +56,16 @@ def social_force(
     `n_receivers` rows receive forces. `weight` (M,) scales each agent's influence on others
     (1 for pedestrians, robot_force_factor for the robot). `pairs` (a, b) lists each candidate
     pair once (a < b); pairs at or beyond the neighbour cutoff (centre distance) contribute
-    nothing.
+    nothing. `radius_m` (M,) is needed for `social_distance="edge"`.
 
     For agent i and source j: e = unit vector i -> j, D = lambda (v_i - v_j) + e, t = D / |D|,
-    theta = the signed angle from t to e, B = gamma |D|; the force on i is
+    theta = the signed angle from t to e, B = gamma |D|, d the distance (between centres as in
+    lightsfm, or between the bodies' edges); the force on i is
     -factor * exp(-d / B) * (exp(-(n' B theta)^2) t + sign(theta) exp(-(n B theta)^2) t_left)
     with sign(0) = -1, so that a perfectly head-on pair still sidesteps (both to their left).
+    A short-range body term, force_factor_body * exp(-gap / force_sigma_body_m) away from the
+    other (gap = edge-to-edge distance; the lightsfm obstacle form), keeps bodies from
+    brushing; force_factor_body = 0 gives lightsfm's social force alone.
     Swapping i and j flips e, D and t and keeps theta and B, so the force on j is the same
     expression with t -> -t: each pair is evaluated once. Complex numbers (x + iy) keep the
     number of numpy calls small.
@@ -83,12 +88,18 @@ def social_force(
     t = inter / length
     theta = np.angle(e * t.conj())
     bb = p.gamma * length
-    base = -d / bb
+    if p.social_distance == "edge" and radius_m is not None:
+        base = -(d - radius_m[a] - radius_m[b]) / bb
+    else:
+        base = -d / bb
     bt2 = (bb * theta) ** 2
     f_vel = np.exp(base - p.n_prime**2 * bt2)
     f_ang = np.exp(base - p.n**2 * bt2)
     f_ang = np.where(theta > 0.0, f_ang, -f_ang)
     g = (-p.force_factor_social) * (f_vel + 1j * f_ang) * t  # on a from b, per unit weight
+    if p.force_factor_body > 0.0 and radius_m is not None:
+        gap = d - radius_m[a] - radius_m[b]
+        g -= (p.force_factor_body * np.exp(-np.maximum(gap, 0.0) / p.force_sigma_body_m)) * e
     on_a = weight[b] * g
     on_b = weight[a] * g
     fx = np.bincount(a, weights=on_a.real, minlength=m) - np.bincount(

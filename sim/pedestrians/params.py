@@ -6,6 +6,8 @@ file is an error naming the field, never silently ignored.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -28,7 +30,23 @@ class SocialForceParams(BaseModel):
     gamma: float = Field(0.35, gt=0)
     n: float = Field(2.0, ge=0, description="angular interaction range of the sideways term")
     n_prime: float = Field(3.0, ge=0, description="angular interaction range of the speed term")
+    force_factor_body: float = Field(
+        10.0,
+        ge=0,
+        description=(
+            "short-range repulsion between bodies (not in lightsfm; 0 switches it off): "
+            "factor * exp(-gap / force_sigma_body_m), gap measured edge to edge"
+        ),
+    )
+    force_sigma_body_m: float = Field(0.15, gt=0)
     relaxation_time_s: float = Field(0.5, gt=0)
+    social_distance: Literal["edge", "centre"] = Field(
+        "edge",
+        description=(
+            "distance d in the social term: 'centre' as lightsfm (its point agents), 'edge' "
+            "(centre distance minus both radii) so that bodies of 0.25-0.35 m radius keep apart"
+        ),
+    )
     max_speed_factor: float = Field(
         1.3, ge=1.0, description="speed cap as a multiple of each pedestrian's desired speed"
     )

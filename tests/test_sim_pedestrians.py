@@ -1,0 +1,139 @@
+"""Pedestrians: social force behaviour, hard contacts with walls and tables, groups."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.geometry import union_signed_distance
+from sim.layout import load_layout
+from sim.pedestrians import CrowdSpec, SocialForceParams
+from sim.scenario import load_scenario
+from sim.state import DT_S, Command
+from sim.world import World
+
+
+def _crowd(starts, goals, speeds, radius=0.3, vel=None, group=None) -> CrowdSpec:
+    n = len(starts)
+    return CrowdSpec(
+        pos_m=np.array(starts, dtype=float),
+        vel_mps=np.zeros((n, 2)) if vel is None else np.array(vel, dtype=float),
+        radius_m=np.full(n, radius),
+        desired_speed_mps=np.array(speeds, dtype=float),
+        group=np.full(n, -1) if group is None else np.array(group),
+        routes=tuple(np.array([g], dtype=float) for g in goals),
+    )
+
+
+def test_lone_pedestrian_starting_at_rest_reaches_its_goal_at_its_desired_speed():
+    # zero initial velocity must not freeze anyone (a PySocialForce defect)
+    world = World()
+    world.reset("open", "none", 0, crowd=_crowd([[6.0, 10.0]], [[18.0, 10.0]], [1.2]))
+    xs, speeds = [], []
+    for _ in range(60 * 14):
+        s = world.step(None)
+        xs.append(s.ped_pos_m[0, 0])
+        speeds.append(float(np.hypot(*s.ped_vel_mps[0])))
+    xs = np.array(xs)
+    arrive = int(np.argmax(xs > 17.5))
+    assert arrive > 0, "never arrived"
+    t_arrive = arrive * DT_S
+    assert 11.5 / 1.2 <= t_arrive <= 11.5 / 1.2 + 1.0
+    cruise = np.array(speeds[120 : arrive - 60])
+    assert np.all(np.abs(cruise - 1.2) < 0.03)
+    assert max(speeds) <= 1.2 * 1.3 + 1e-9
+    assert abs(s.ped_pos_m[0, 1] - 10.0) < 0.05  # walked straight
+
+
+def test_two_pedestrians_head_on_pass_each_other_without_contact():
+    for offset in (0.0, 0.1):
+        world = World()
+        crowd = _crowd(
+            [[5.0, 9.0], [17.0, 9.0 + offset]], [[17.0, 9.0], [5.0, 9.0 + offset]], [1.2, 1.2]
+        )
+        world.reset("open", "none", 0, crowd=crowd)
+        gaps = []
+        for _ in range(60 * 16):
+            s = world.step(None)
+            gaps.append(np.linalg.norm(s.ped_pos_m[0] - s.ped_pos_m[1]) - 0.6)
+        assert min(gaps) > 0.0, f"contact at offset {offset}"
+        assert s.ped_pos_m[0, 0] > 16.4 and s.ped_pos_m[1, 0] < 5.6  # both got through
+
+
+def test_pedestrians_avoid_a_standing_robot():
+    world = World()
+    # walk straight at the robot's start pose (1.5, 6) from the east
+    world.reset("open", "none", 0, crowd=_crowd([[8.0, 6.0]], [[-5.0, 6.0]], [1.0]))
+    gaps = []
+    for _ in range(60 * 10):
+        s = world.step(Command(0.0, 0.0))
+        gaps.append(np.hypot(s.ped_pos_m[0, 0] - 1.5, s.ped_pos_m[0, 1] - 6.0) - 0.6)
+        assert not s.contacts
+    assert min(gaps) > 0.1
+
+
+def test_robot_force_factor_parameter_is_honoured():
+    sc = load_scenario("none").model_copy(
+        update={"social_force": SocialForceParams(robot_force_factor=0.0)}
+    )
+    world = World()
+    world.reset("open", sc, 0, crowd=_crowd([[8.0, 6.0]], [[-5.0, 6.0]], [1.0]))
+    touched = False
+    for _ in range(60 * 10):
+        touched |= any(c.kind == "pedestrian" for c in world.step(Command(0.0, 0.0)).contacts)
+    assert touched  # with the robot ignored, the pedestrian walks into it
+
+
+def test_unknown_social_force_parameter_is_an_error_naming_it():
+    with pytest.raises(ValueError, match="force_factr_social"):
+        SocialForceParams.model_validate({"force_factr_social": 3.0})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["hall-a", "hall-b"])
+def test_no_wall_or_table_penetration_over_long_random_runs(layout):
+    obstacles = load_layout(layout).obstacles
+    for scenario, seed in (("random", 11), ("crossing", 12)):
+        world = World()
+        s = world.reset(layout, scenario, seed)
+        rng = np.random.default_rng(seed)
+        worst = np.inf
+        cmd = Command()
+        for k in range(60 * 60):
+            if k % 30 == 0:  # a new random command twice a second: it pushes people around
+                cmd = Command(rng.uniform(-0.5, 1.0), rng.uniform(-1.5, 1.5))
+            s = world.step(cmd)
+            if k % 6 == 0:
+                d = union_signed_distance(s.ped_pos_m, obstacles) - s.ped_radius_m
+                worst = min(worst, float(d.min()))
+        assert worst >= 0.0, f"{layout}/{scenario}: a pedestrian went {-worst} m into a wall"
+        robot_d = union_signed_distance(np.array([[s.robot.x_m, s.robot.y_m]]), obstacles)
+        assert robot_d[0] - s.robot.radius_m > -0.01
+
+
+@pytest.mark.slow
+def test_groups_stay_together_and_everyone_keeps_walking():
+    for layout in ("hall-a", "hall-b"):
+        for scenario in ("approach", "crossing", "random"):
+            world = World()
+            s = world.reset(layout, scenario, 3)
+            groups = sorted(set(s.ped_group.tolist()) - {-1})
+            assert groups, "scenarios must have groups"
+            spread: dict[int, list[float]] = {g: [] for g in groups}
+            speeds = []
+            for k in range(60 * 40):
+                s = world.step(None)
+                if k % 10 == 0:
+                    for g in groups:
+                        p = s.ped_pos_m[s.ped_group == g]
+                        spread[g].append(float(np.linalg.norm(p - p.mean(0), axis=1).max()))
+                if k > 60 * 30:
+                    speeds.append(np.linalg.norm(s.ped_vel_mps, axis=1).mean())
+            for g, v in spread.items():
+                # the farthest member from the group's centroid: side by side most of the time,
+                # briefly strung out when the group squeezes past a table
+                where = f"{layout}/{scenario} group {g}"
+                assert np.median(v) < 1.0, where
+                assert np.percentile(v, 95) < 2.5, where
+                assert max(v) < 3.0, where
+            assert np.mean(speeds) > 0.5, f"{layout}/{scenario}: the crowd stalled"
