@@ -175,3 +175,46 @@ def test_answers_listing(admin, client, sessions, study, enrol):
     assert len(got["questionnaire"]) == 36 and got["skill_confidence"] == 4
     assert len(got["rankings"]) == 22
     assert {a["value"] for a in got["questionnaire"]} == {4, None}
+
+
+def test_concurrent_enrolments_get_distinct_indices(study_app, admin_session, study):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fastapi.testclient import TestClient
+
+    def enrol_one(_):
+        with TestClient(study_app) as c:
+            for name in ("socnav_session", "socnav_csrf"):
+                c.cookies.set(name, admin_session.cookies.get(name))
+            r = c.post(
+                f"/api/admin/studies/{study['id']}/participants",
+                headers={"X-CSRF-Token": admin_session.headers["X-CSRF-Token"]},
+            )
+            assert r.status_code == 201, r.text
+            return r.json()
+
+    with ThreadPoolExecutor(4) as ex:
+        got = list(ex.map(enrol_one, range(8)))
+    assert sorted(p["enrolment_index"] for p in got) == list(range(8))
+    assert sorted(p["williams_row"] for p in got) == [0, 0, 1, 1, 2, 3, 4, 5]
+
+
+def test_concurrent_audit_appends_keep_one_chain(sessions):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from server.study import audit
+
+    tag = secrets.token_hex(3)
+
+    def work(i):
+        for j in range(8):
+            with sessions() as db:
+                audit.append(db, "user:race", "poke", f"race:{tag}", {"i": i, "j": j})
+                db.commit()
+
+    with ThreadPoolExecutor(6) as ex:
+        list(ex.map(work, range(6)))
+    with sessions() as db:
+        n = len(db.scalars(select(AuditLog).where(AuditLog.target == f"race:{tag}")).all())
+        assert n == 48
+        assert audit.verify_chain(db) == (True, None)

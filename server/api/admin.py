@@ -11,6 +11,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.api.deps import current_user, get_db, limit_body, require_csrf
@@ -332,16 +333,23 @@ def enrol(
     user: ExperimenterUser = Depends(current_user),
     db: Session = Depends(get_db),
 ):
-    s = _get(db, Study, study_id, "study")
-    p = service.enrol(db, s)
-    audit.append(
-        db,
-        _actor(user),
-        "participant_enrol",
-        f"participant:{p.id}",
-        {"code": p.code, "williams_row": p.williams_row},
-    )
-    db.commit()
+    for attempt in range(3):  # two enrolments at once race for the same enrolment index
+        s = _get(db, Study, study_id, "study")
+        try:
+            p = service.enrol(db, s)
+            audit.append(
+                db,
+                _actor(user),
+                "participant_enrol",
+                f"participant:{p.id}",
+                {"code": p.code, "williams_row": p.williams_row},
+            )
+            db.commit()
+            break
+        except IntegrityError:
+            db.rollback()
+            if attempt == 2:
+                raise
     return {**participant_json(db, request, p), "token": p.token}
 
 

@@ -98,3 +98,19 @@ def current_revision(url: str) -> str | None:
             return MigrationContext.configure(conn).get_current_revision()
     finally:
         engine.dispose()
+
+
+def lock_for_write(session: Session) -> None:
+    """Take the database's write lock now, before the transaction's reads (SQLite only).
+
+    Python's sqlite3 opens a transaction only at the first INSERT/UPDATE/DELETE, so the reads
+    of a check-then-write action would run outside it and two racing requests could both pass
+    the check. `BEGIN IMMEDIATE` makes such an action serial (waiting up to the busy timeout).
+    PostgreSQL actions lock what they need themselves (row locks, advisory locks)."""
+    if session.get_bind().dialect.name != "sqlite":
+        return
+    session.flush()  # pending changes first: their DML opens the transaction and takes the lock
+    dbapi = session.connection().connection.dbapi_connection
+    if not dbapi.in_transaction:
+        dbapi.execute("BEGIN IMMEDIATE")
+        session.expire_all()  # nothing was pending: reload what was read before the lock

@@ -16,6 +16,7 @@ from typing import Any
 from sqlalchemy import select, text
 from sqlalchemy.orm import Session
 
+from server.db.engine import lock_for_write
 from server.db.models import AuditLog, utcnow
 from server.study.jsonsafe import json_safe
 
@@ -57,6 +58,8 @@ def append(
     """Add an entry in the caller's transaction (committed with the action it records)."""
     if session.get_bind().dialect.name == "postgresql":
         session.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_LOCK_KEY})
+    else:
+        lock_for_write(session)
     last = session.scalars(select(AuditLog).order_by(AuditLog.seq.desc()).limit(1)).first()
     seq = 1 if last is None else last.seq + 1
     prev = GENESIS if last is None else last.hash

@@ -18,6 +18,7 @@ from uuid import uuid4
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from server.db.engine import lock_for_write
 from server.db.models import (
     Participant,
     ParticipantBreak,
@@ -83,9 +84,21 @@ def participant_plan(p: Participant) -> list[Step]:
 # ---------------------------------------------------------------- enrolment
 
 
+def _fresh_code(session: Session, index: int) -> str:
+    """A pseudonymous code like P007-3FA2 that no participant has yet."""
+    while True:
+        code = f"P{index + 1:03d}-{secrets.token_hex(2).upper()}"
+        if session.scalar(select(Participant.id).where(Participant.code == code)) is None:
+            return code
+
+
 def enrol(session: Session, study: Study, replaces: Participant | None = None) -> Participant:
     """A new participant: the next enrolment index and Williams row (or the replaced one's)."""
+    lock_for_write(session)
     cfg = study_config(study)
+    # one enrolment per study at a time (PostgreSQL row lock; SQLite serialises writers and the
+    # unique (study, enrolment_index) constraint catches the rest, the caller retries)
+    session.execute(select(Study.id).where(Study.id == study.id).with_for_update())
     index = session.scalar(
         select(func.coalesce(func.max(Participant.enrolment_index) + 1, 0)).where(
             Participant.study_id == study.id
@@ -102,7 +115,7 @@ def enrol(session: Session, study: Study, replaces: Participant | None = None) -
         row = replaces.williams_row
     p = Participant(
         study_id=study.id,
-        code=f"P{index + 1:03d}-{secrets.token_hex(2).upper()}",
+        code=_fresh_code(session, index),
         token=secrets.token_urlsafe(24),
         enrolment_index=index,
         williams_row=row,
@@ -248,6 +261,7 @@ def _maybe_complete(session: Session, p: Participant) -> None:
 
 def give_consent(session: Session, p: Participant, submission_id: str | None) -> None:
     """Record consent (idempotent), lock the study version, and lay out every trial slot."""
+    lock_for_write(session)
     _check_active(p)
     if p.consented_at is not None:
         return
@@ -276,6 +290,7 @@ def submit_questionnaire(
     session: Session, p: Participant, step_id: str, submission_id: str, answers: dict[str, int]
 ) -> bool:
     """Store a post-block questionnaire or the skill confidence; False when a replayed retry."""
+    lock_for_write(session)
     _check_active(p)
     if _already(session, QuestionnaireAnswer, p, submission_id) or _already(
         session, SkillConfidence, p, submission_id
@@ -344,6 +359,7 @@ def submit_ranking(
     session: Session, p: Participant, step_id: str, submission_id: str, order: list[str]
 ) -> bool:
     """Store a complete ranking (order[0] = rank 1); False when a replayed retry."""
+    lock_for_write(session)
     _check_active(p)
     if _already(session, Ranking, p, submission_id):
         return False
@@ -380,6 +396,7 @@ def submit_ranking(
 
 def start_break(session: Session, p: Participant) -> None:
     """Begin a break (only between trials); idempotent."""
+    lock_for_write(session)
     _check_active(p)
     st = compute_state(session, p)
     if st.on_break is not None:
@@ -392,6 +409,7 @@ def start_break(session: Session, p: Participant) -> None:
 
 def end_break(session: Session, p: Participant) -> None:
     """End the current break; idempotent."""
+    lock_for_write(session)
     _check_active(p)
     for b in session.scalars(
         select(ParticipantBreak).where(
@@ -451,6 +469,7 @@ def current_trial(session: Session, token: str) -> TrialSpec | None:
 
 def start_trial(session: Session, uid: str) -> Trial:
     """pending -> running (idempotent when already running)."""
+    lock_for_write(session)
     t = trial_by_uid(session, uid)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
@@ -473,6 +492,7 @@ def start_trial(session: Session, uid: str) -> Trial:
 
 def finish_trial(session: Session, uid: str, metrics: dict[str, Any]) -> Trial:
     """running -> completed with metrics; a repeat call only merges metrics."""
+    lock_for_write(session)
     t = trial_by_uid(session, uid)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
@@ -504,6 +524,7 @@ def _requeue(session: Session, t: Trial) -> Trial:
 
 def interrupt_trial(session: Session, uid: str, reason: str) -> Trial | None:
     """running -> interrupted (samples kept) and a new attempt offered; None if not running."""
+    lock_for_write(session)
     t = trial_by_uid(session, uid)
     if t is None or t.status != "running":
         return None
@@ -517,6 +538,7 @@ def interrupt_trial(session: Session, uid: str, reason: str) -> Trial | None:
 
 def invalidate_trial(session: Session, uid: str, reason: str) -> Trial:
     """Experimenter: the attempt does not count; it is re-queued (the participant runs it next)."""
+    lock_for_write(session)
     t = trial_by_uid(session, uid)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
