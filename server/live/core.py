@@ -184,9 +184,14 @@ class SessionCore:
 
     def metrics(self) -> dict[str, Any]:
         """Per-trial metrics over the recorded trajectory (sim.metrics)."""
-        from sim.metrics import trial_metrics_from_states
+        from sim.metrics import Trajectory, trial_metrics
 
-        return trial_metrics_from_states(self.trajectory, self.layout)
+        if not self.trajectory:
+            return {}
+        states = [s for s, _, _ in self.trajectory]
+        u_op = [(u.v_mps, u.omega_radps) for _, u, _ in self.trajectory]
+        u_opt = [(o.v_mps, o.omega_radps) for _, _, o in self.trajectory]
+        return trial_metrics(Trajectory.from_states(states, u_op, u_opt))
 
     def telemetry(self) -> dict[str, Any]:
         r = self.state.robot

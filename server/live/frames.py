@@ -44,6 +44,13 @@ class FrameRenderer:
         draw_overlays(img, condition, decision, state, scene.params)
         return img
 
+    def render_map(self, state: WorldState, decision, layout: Layout) -> bytes:
+        """The experimenter's top-down view, JPEG-encoded."""
+        from assist.mapview import draw_map
+        from server.live.jpeg import encode_jpeg
+
+        return encode_jpeg(draw_map(layout, state, decision), self.jpeg_quality)
+
     def render(self, state: WorldState, decision, spec: TrialSpec, layout: Layout) -> bytes:
         """The encoded JPEG of `image(...)`."""
         from server.live.jpeg import encode_jpeg

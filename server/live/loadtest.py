@@ -70,8 +70,10 @@ class ServerProcess:
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 raise RuntimeError(f"server exited: {self.log_path.read_text()[-3000:]}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{self.base_url}/api/live/stats", timeout=1.0).status_code == 200:
+            with contextlib.suppress(httpx.HTTPError, ValueError):
+                r = httpx.get(f"{self.base_url}/api/live/stats", timeout=1.0)
+                shards = r.json()["shards"] if r.status_code == 200 else []
+                if shards and all(s.get("warm") for s in shards):
                     return self
             time.sleep(0.2)
         raise TimeoutError(f"server did not start: {self.log_path.read_text()[-3000:]}")

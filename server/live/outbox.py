@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import time
 from collections import deque
 from typing import Any
@@ -18,6 +19,8 @@ from fastapi import WebSocket
 from starlette.websockets import WebSocketState
 
 from server.live.protocol import stamp_send_time
+
+log = logging.getLogger(__name__)
 
 
 class Outbox:
@@ -72,7 +75,8 @@ class Outbox:
                     else:
                         data = self._frames.popleft()
                         await ws.send_bytes(stamp_send_time(data, time.time()))
-        except Exception:  # the connection went away; the receive loop handles it
+        except Exception as exc:  # the connection went away; the receive loop handles it
+            log.warning("outbox: sender ended: %r", exc)
             return
         finally:
             self.closed = True

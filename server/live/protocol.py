@@ -24,6 +24,9 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 FRAME_MAGIC = b"SNF1"
+"""Magic of a camera frame."""
+MAP_MAGIC = b"SNM1"
+"""Magic of a top-down map frame (the experimenter's monitor)."""
 FRAME_HEADER = struct.Struct("<4sIddi")
 """magic, frame seq (u32), sim time (s), server send time (Unix s), last applied command seq
 (-1 before any). Little-endian, 28 bytes, followed by the JPEG bytes."""
@@ -32,8 +35,10 @@ MAX_MESSAGE_BYTES = 4096
 """Larger text messages are refused (the session keeps running)."""
 
 
-def pack_frame_header(seq: int, sim_t_s: float, sent_s: float, cmd_seq: int) -> bytes:
-    return FRAME_HEADER.pack(FRAME_MAGIC, seq & 0xFFFFFFFF, sim_t_s, sent_s, cmd_seq)
+def pack_frame_header(
+    seq: int, sim_t_s: float, sent_s: float, cmd_seq: int, magic: bytes = FRAME_MAGIC
+) -> bytes:
+    return FRAME_HEADER.pack(magic, seq & 0xFFFFFFFF, sim_t_s, sent_s, cmd_seq)
 
 
 _SENT = struct.Struct("<d")
@@ -50,7 +55,7 @@ def unpack_frame_header(data: bytes) -> tuple[int, float, float, int]:
     if len(data) < FRAME_HEADER.size:
         raise ValueError("frame shorter than its header")
     magic, seq, sim_t, sent, cmd_seq = FRAME_HEADER.unpack_from(data)
-    if magic != FRAME_MAGIC:
+    if magic not in (FRAME_MAGIC, MAP_MAGIC):
         raise ValueError("bad frame magic")
     return seq, sim_t, sent, cmd_seq
 

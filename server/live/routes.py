@@ -9,11 +9,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, RedirectResponse
 
 from bridge.protocol import (
@@ -24,6 +25,7 @@ from bridge.protocol import (
     encode,
     parse_device_message,
 )
+from server.api.deps import current_user
 from server.live.core import Limits
 from server.live.outbox import Outbox
 from server.live.protocol import (
@@ -34,12 +36,13 @@ from server.live.protocol import (
     PingMsg,
     parse_client_message,
 )
-from server.live.runtime import LiveRuntime, LiveSession
+from server.live.runtime import LiveRuntime, LiveSession, Monitor
 from server.settings import WEB_DIR
 
 router = APIRouter()
 
 CLOSE_UNKNOWN_TOKEN = 4404
+CLOSE_LOGIN_REQUIRED = 4401
 MAX_DEVICE_MESSAGE_BYTES = 4096
 
 
@@ -50,6 +53,11 @@ def _runtime(app: Any) -> LiveRuntime:
 @router.get("/", include_in_schema=False)
 def root() -> RedirectResponse:
     return RedirectResponse("/admin/")
+
+
+@router.get("/admin/", include_in_schema=False)
+def admin_page() -> FileResponse:
+    return FileResponse(WEB_DIR / "admin" / "index.html")
 
 
 @router.get("/p/{token}", include_in_schema=False)
@@ -108,13 +116,93 @@ async def _on_client_message(runtime: LiveRuntime, sess: LiveSession, box: Outbo
         if msg.type == "start":
             await runtime.start_trial(sess)
         elif msg.type == "ready":
-            runtime.finish_familiarization(sess)
+            await runtime.finish_familiarization(sess)
         elif msg.type == "sync":
             await runtime.load_current(sess)
         elif msg.type in ("pause", "resume"):
             box.json(
                 {"type": "error", "field": "type", "message": "breaks are taken between trials"}
             )
+
+
+def _admin_user_id(ws: WebSocket) -> int | None:
+    """The logged-in experimenter of a websocket handshake (its session cookie), else None."""
+    from server.auth import SESSION_COOKIE, read_session_cookie
+    from server.db.models import ExperimenterUser
+
+    claims = read_session_cookie(ws.app.state.settings.secret_key, ws.cookies.get(SESSION_COOKIE))
+    if claims is None:
+        return None
+    with ws.app.state.sessionmaker() as db:
+        user = db.get(ExperimenterUser, claims.user_id)
+        ok = user is not None and user.is_active and user.session_epoch == claims.epoch
+        return user.id if ok else None
+
+
+def _participants_by_token(request_app: Any, tokens: list[str]) -> dict[str, tuple[int, str]]:
+    from sqlalchemy import select
+
+    from server.db.models import Participant
+
+    if not tokens:
+        return {}
+    with request_app.state.sessionmaker() as db:
+        rows = db.execute(
+            select(Participant.token, Participant.id, Participant.code).where(
+                Participant.token.in_(tokens)
+            )
+        )
+        return {t: (i, c) for t, i, c in rows}
+
+
+@router.get("/api/admin/live/sessions", dependencies=[Depends(current_user)])
+def live_sessions(request: Request) -> list[dict[str, Any]]:
+    """Every live session with its trial, clock, connection state and latest telemetry."""
+    runtime = _runtime(request.app)
+    sessions = runtime.overview()
+    who = _participants_by_token(request.app, [s["token"] for s in sessions])
+    out = []
+    for s in sessions:
+        pid, code = who.get(s.pop("token"), (None, None))
+        out.append({"participant_id": pid, "participant_code": code, **s})
+    return out
+
+
+@router.websocket("/ws/admin/monitor/{participant_id}")
+async def monitor_socket(ws: WebSocket, participant_id: int) -> None:
+    """An experimenter watches a participant: telemetry, camera frames and the map view."""
+    from server.db.models import Participant
+
+    runtime = _runtime(ws.app)
+    await ws.accept()
+    if await asyncio.to_thread(_admin_user_id, ws) is None:
+        await ws.close(CLOSE_LOGIN_REQUIRED, "login required")
+        return
+    with ws.app.state.sessionmaker() as db:
+        p = db.get(Participant, participant_id)
+        token = p.token if p is not None else None
+    if token is None:
+        await ws.close(CLOSE_UNKNOWN_TOKEN, "unknown participant")
+        return
+    sess = runtime.session(token)
+    mon = Monitor(Outbox(ws))
+    mon.box.start()
+    runtime.attach_monitor(sess, mon)
+    try:
+        while True:
+            raw = await ws.receive()
+            if raw["type"] == "websocket.disconnect":
+                break
+            try:
+                msg = json.loads(raw.get("text") or "null")
+                if msg.get("type") == "ack" and msg.get("view") in ("camera", "map"):
+                    mon.ack(msg["view"])
+            except (ValueError, AttributeError):
+                mon.box.json({"type": "error", "field": "", "message": "expected an ack"})
+    except WebSocketDisconnect:
+        pass
+    finally:
+        await runtime.detach_monitor(sess, mon)
 
 
 @router.websocket("/ws/device/{token}")
@@ -176,6 +264,7 @@ async def _on_device_state(runtime: LiveRuntime, sess: LiveSession, msg: DeviceS
     if sess.grip_presses >= 0 and msg.grip_presses > sess.grip_presses:
         await runtime.start_trial(sess)
     sess.grip_presses = msg.grip_presses
+    sess.device_status = msg.status
 
 
 def _current_tick(sess: LiveSession) -> ServerTick:

@@ -3,7 +3,7 @@
 `LiveRuntime` owns the database engine, the trial store and the shard processes. For every
 participant with a connection it keeps a `LiveSession`: which shard runs it, which trial is
 loaded, and the outboxes of the browser and device websockets. Shard messages arrive through
-`loop.add_reader` on each shard's pipe and are routed to the session's outboxes.
+a reader thread per shard pipe and are routed, on the event loop, to the sessions' outboxes.
 
 Lifecycle of a trial: the browser connects -> the store says which trial is current -> the
 shard loads it ("ready": people walk, the robot waits) -> start press -> "running" -> goal,
@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import multiprocessing as mp
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,7 +32,12 @@ log = logging.getLogger(__name__)
 
 
 class ShardHandle:
-    """A shard process and the web process's end of its pipe."""
+    """A shard process and the web process's end of its pipe.
+
+    A thread per shard does the blocking `recv` and hands each message to the event loop.
+    (The pipe must stay in blocking mode: `loop.add_reader` would make it non-blocking under
+    uvloop, and multiprocessing's framing then breaks on partial reads.)
+    """
 
     def __init__(self, index: int, config: dict[str, Any]) -> None:
         ctx = mp.get_context("spawn")
@@ -51,11 +57,43 @@ class ShardHandle:
         except (BrokenPipeError, OSError):
             log.error("shard %d is gone", self.index)
 
+    def start_reader(self, loop: asyncio.AbstractEventLoop, route) -> None:
+        def read() -> None:
+            while True:
+                try:
+                    msg = self.conn.recv()
+                except (EOFError, OSError):
+                    log.warning("shard %d exited", self.index)
+                    return
+                loop.call_soon_threadsafe(route, self, msg)
+
+        threading.Thread(target=read, name=f"shard-{self.index}-reader", daemon=True).start()
+
     def stop(self) -> None:
         self.send(("stop",))
         self.process.join(timeout=10)
         if self.process.is_alive():
             self.process.kill()
+
+
+@dataclass(eq=False)
+class Monitor:
+    """An experimenter watching a session: its outbox and frames in flight per view."""
+
+    box: Outbox
+    in_flight: dict[str, int] = field(default_factory=lambda: {"camera": 0, "map": 0})
+
+    def offer(self, view: str, data: bytes) -> None:
+        """Send a frame if this view has a credit left, else skip it (never queue)."""
+        if self.in_flight[view] < MONITOR_WINDOW:
+            self.in_flight[view] += 1
+            self.box.frame(data)
+
+    def ack(self, view: str) -> None:
+        self.in_flight[view] = max(0, self.in_flight[view] - 1)
+
+
+MONITOR_WINDOW = 2
 
 
 @dataclass
@@ -75,6 +113,8 @@ class LiveSession:
     grace: asyncio.TimerHandle | None = None
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     opened_at_s: float = field(default_factory=time.time)
+    monitors: set[Monitor] = field(default_factory=set)
+    device_status: str | None = None
 
 
 class LiveRuntime:
@@ -127,7 +167,7 @@ class LiveRuntime:
         for i in range(s.live_shards):
             shard = ShardHandle(i, config)
             self.shards.append(shard)
-            self._loop.add_reader(shard.conn.fileno(), self._on_shard_readable, shard)
+            shard.start_reader(self._loop, self._route)
 
     async def stop(self) -> None:
         for sess in list(self.sessions.values()):
@@ -135,8 +175,6 @@ class LiveRuntime:
                 if box is not None:
                     await box.close()
         for shard in self.shards:
-            if self._loop is not None:
-                self._loop.remove_reader(shard.conn.fileno())
             await asyncio.get_running_loop().run_in_executor(None, shard.stop)
         self.shards.clear()
 
@@ -186,8 +224,60 @@ class LiveRuntime:
         return msg
 
     def _to_browser(self, sess: LiveSession, obj: dict[str, Any]) -> None:
+        """A control message for the participant's page (and anyone monitoring it)."""
         if sess.browser is not None:
             sess.browser.json(obj)
+        if obj.get("type") == "trial":
+            for mon in sess.monitors:
+                mon.box.json({**obj, **self.connection_state(sess)})
+
+    def connection_state(self, sess: LiveSession) -> dict[str, Any]:
+        return {
+            "browser_connected": sess.browser is not None,
+            "device_connected": sess.device is not None,
+            "device_status": sess.device_status,
+        }
+
+    def attach_monitor(self, sess: LiveSession, mon: Monitor) -> None:
+        sess.monitors.add(mon)
+        sess.shard.send(("monitor", sess.sid, True))
+        mon.box.json(self._trial_msg(sess) | self.connection_state(sess))
+
+    async def detach_monitor(self, sess: LiveSession, mon: Monitor) -> None:
+        sess.monitors.discard(mon)
+        await mon.box.close()
+        if not sess.monitors:
+            sess.shard.send(("monitor", sess.sid, False))
+
+    def overview(self) -> list[dict[str, Any]]:
+        """Every live session, for the dashboard's monitor list."""
+        out = []
+        for sess in self.sessions.values():
+            spec = sess.spec
+            trial = None
+            if spec is not None:
+                trial = {
+                    "uid": spec.uid,
+                    "phase": spec.phase,
+                    "index": spec.index,
+                    "total": spec.total,
+                    "block": spec.block,
+                    "condition": spec.condition,
+                    "layout": spec.layout,
+                    "scenario": spec.scenario,
+                }
+            tel = sess.last_telemetry
+            out.append(
+                {
+                    "token": sess.token,
+                    "status": sess.status,
+                    "trial": trial,
+                    "trial_clock_s": tel.get("trial_clock_s", 0.0),
+                    "telemetry": tel,
+                    **self.connection_state(sess),
+                }
+            )
+        return out
 
     # -- connections ------------------------------------------------------------------------
     async def attach_browser(self, sess: LiveSession, box: Outbox) -> None:
@@ -284,11 +374,14 @@ class LiveRuntime:
         self._to_browser(sess, self._trial_msg(sess))
         return True
 
-    def finish_familiarization(self, sess: LiveSession) -> bool:
-        """The participant says they are ready: end the familiarization drive."""
+    async def finish_familiarization(self, sess: LiveSession) -> bool:
+        """The participant says they are ready: end the familiarization drive (starting it
+        first if they never pressed start, so that the record says what happened)."""
         if sess.spec is None or sess.spec.phase != "familiarization":
             return False
-        if sess.status not in ("ready", "running"):
+        if sess.status == "ready":
+            await self.start_trial(sess)
+        if sess.status != "running":
             return False
         sess.shard.send(("finish", sess.sid, "ready"))
         sess.status = "finishing"
@@ -305,15 +398,6 @@ class LiveRuntime:
         return await asyncio.to_thread(check)
 
     # -- shard messages ---------------------------------------------------------------------
-    def _on_shard_readable(self, shard: ShardHandle) -> None:
-        try:
-            while shard.conn.poll():
-                self._route(shard, shard.conn.recv())
-        except (EOFError, OSError):
-            assert self._loop is not None
-            self._loop.remove_reader(shard.conn.fileno())
-            log.error("shard %d exited", shard.index)
-
     def _route(self, shard: ShardHandle, msg: tuple) -> None:
         kind = msg[0]
         if kind == "stats":
@@ -325,10 +409,19 @@ class LiveRuntime:
         if kind == "frame":
             if sess.browser is not None:
                 sess.browser.frame(msg[2])
+            for mon in sess.monitors:
+                mon.offer("camera", msg[2])
+        elif kind == "map":
+            for mon in sess.monitors:
+                mon.offer("map", msg[2])
         elif kind == "telemetry":
             sess.last_telemetry = msg[2]
             if sess.browser is not None:
                 sess.browser.json(msg[2], latest="telemetry")
+            if sess.monitors:
+                mon_msg = {**msg[2], **self.connection_state(sess)}
+                for mon in sess.monitors:
+                    mon.box.json(mon_msg, latest="telemetry")
         elif kind == "tick":
             tick = msg[2]
             sess.last_tick = tick

@@ -7,7 +7,8 @@ sharing one GIL. One pipe connects each shard to the web process; messages are t
 web -> shard: ("open", sid, spec) ("close", sid) ("command", sid, seq, x, y)
   ("command_vw", sid, seq, v, omega) ("ack", sid, frame_seq) ("viewer", sid, connected)
   ("start", sid) ("pause", sid, reason) ("resume", sid) ("finish", sid, kind) ("stop",)
-shard -> web: ("frame", sid, bytes) ("telemetry", sid, dict) ("tick", sid, dict)
+  ("monitor", sid, on)
+shard -> web: ("frame", sid, bytes) ("map", sid, bytes) ("telemetry", sid, dict) ("tick", sid, dict)
   ("opened", sid, uid) ("finished", sid, uid, metrics) ("stats", dict) ("error", sid, text)
 
 All sessions of a shard tick together on one absolute 60 Hz schedule (it never drifts: the
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from server.live.core import SessionCore
-from server.live.protocol import pack_frame_header
+from server.live.protocol import MAP_MAGIC, pack_frame_header
 from server.live.recorder import Recorder
 from server.live.seam import TrialSpec
 
@@ -39,6 +40,8 @@ log = logging.getLogger(__name__)
 
 FRAME_WINDOW = 2
 """Frames in flight (sent, not yet acked) per session."""
+MAP_FPS = 10.0
+"""Frame rate of the experimenter's top-down view (rendered only while someone watches)."""
 LAG_BIN_MS = 0.1
 LAG_BINS = 1000
 """Tick lag histogram: 0.1 ms bins up to 100 ms (the last bin holds everything above)."""
@@ -63,6 +66,9 @@ class _Slot:
     rendering: bool = False
     viewer: bool = False
     tick_seq: int = 0
+    monitored: bool = False
+    map_seq: int = 0
+    map_rendering: bool = False
     render_ms: list[float] = field(default_factory=list)
 
 
@@ -73,6 +79,8 @@ class Shard:
         self.conn = conn
         self.tick_hz = float(config["tick_hz"])
         self.frame_every = max(1, round(self.tick_hz / float(config["frame_fps"])))
+        self.map_every = max(1, round(self.tick_hz / MAP_FPS))
+        self._map_tick = False
         self.jpeg_quality = int(config["jpeg_quality"])
         self.database_url = config["database_url"]
         self.slots: dict[str, _Slot] = {}
@@ -84,6 +92,7 @@ class Shard:
         self._opening: dict[str, str] = {}
         self._viewers: dict[str, bool] = {}
         self._loader = ThreadPoolExecutor(1, "loader")
+        self.warm = False
         self._running = True
 
     # -- plumbing --------------------------------------------------------------------------
@@ -114,6 +123,7 @@ class Shard:
         self.recorder = Recorder(DbTrialStore(make_engine(self.database_url)))
         self.recorder.start()
         threading.Thread(target=self._reader, name="shard-reader", daemon=True).start()
+        self._loader.submit(self._warm_up)
         dt_s = 1.0 / self.tick_hz
         t0 = time.monotonic()
         n = 0
@@ -130,6 +140,7 @@ class Shard:
             self._lag_ms.append(lag_ms)
             self.lag_hist[min(int(lag_ms / LAG_BIN_MS), LAG_BINS)] += 1
             frame_tick = n % self.frame_every == 0
+            self._map_tick = n % self.map_every == 0
             for slot in list(self.slots.values()):
                 self._tick(slot, frame_tick)
             n += 1
@@ -154,6 +165,7 @@ class Shard:
                 "stats",
                 {
                     "sessions": len(self.slots),
+                    "warm": self.warm,
                     "ticks": int(lag.size),
                     "tick_lag_ms_p50": float(np.percentile(lag, 50)),
                     "tick_lag_ms_p99": float(np.percentile(lag, 99)),
@@ -212,6 +224,8 @@ class Shard:
             if slot.acked_seq < seq <= slot.frame_seq:
                 slot.in_flight -= seq - slot.acked_seq
                 slot.acked_seq = seq
+        elif kind == "monitor":
+            slot.monitored = bool(msg[2])
         elif kind == "viewer":
             slot.viewer = bool(msg[2])
             slot.in_flight, slot.acked_seq = 0, slot.frame_seq
@@ -273,6 +287,11 @@ class Shard:
             )
             if out.finished:
                 self._finished(slot)
+        if slot.monitored and self._map_tick and not slot.map_rendering:
+            slot.map_rendering = True
+            slot.map_seq += 1
+            job = (core.state, core.decision, core.cmd_seq, core.layout)
+            self._pool.submit(self._render_map, slot, slot.map_seq, job)
         if frame_tick and slot.viewer:
             self.send(("telemetry", slot.sid, core.telemetry()))
             if slot.in_flight < FRAME_WINDOW and not slot.rendering:
@@ -281,6 +300,32 @@ class Shard:
                 slot.frame_seq += 1
                 job = (core.state, core.decision, core.cmd_seq, core.spec, core.layout)
                 self._pool.submit(self._render, slot, slot.frame_seq, job)
+
+    def _warm_up(self) -> None:
+        """Build every layout's static data (distance field, path graph) before the first
+        participant needs it: the first build of a hall takes seconds, later ones ~30 ms."""
+        from sim.layout import list_layouts
+
+        for name in list_layouts():
+            spec = TrialSpec(
+                uid="warm-up",
+                phase="learning",
+                index=0,
+                total=0,
+                block=None,
+                condition="MC",
+                haptic=False,
+                overlays=frozenset(),
+                layout=name,
+                scenario="none",
+                seed=0,
+            )
+            try:
+                core = SessionCore(spec)
+                self.renderer.image(core.state, core.decision, spec, core.layout)
+            except Exception:
+                log.exception("shard: warming up %s failed", name)
+        self.warm = True
 
     def _build(self, sid: str, spec: TrialSpec) -> None:
         try:
@@ -302,14 +347,33 @@ class Shard:
         finally:
             slot.rendering = False
 
+    def _render_map(self, slot: _Slot, seq: int, job: tuple) -> None:
+        state, decision, cmd_seq, layout = job
+        try:
+            jpeg = self.renderer.render_map(state, decision, layout)
+            self.send(
+                ("map", slot.sid, pack_frame_header(seq, state.t_s, 0.0, cmd_seq, MAP_MAGIC) + jpeg)
+            )
+        except Exception:
+            log.exception("shard: map render failed")
+        finally:
+            slot.map_rendering = False
+
     def _finished(self, slot: _Slot) -> None:
         core = slot.core
         uid = core.spec.uid
+
         # Metrics are computed in the writer thread, after the last samples are durable, so
         # the tick loop does not pause for them.
-        self.recorder.flush_then(
-            uid, lambda: self.send(("finished", slot.sid, uid, core.metrics()))
-        )
+        def report() -> None:
+            try:
+                metrics = core.metrics()
+            except Exception as exc:  # the trial still ends; its samples are stored
+                log.exception("shard: metrics of %s failed", uid)
+                metrics = {"metrics_error": f"{type(exc).__name__}: {exc}"}
+            self.send(("finished", slot.sid, uid, metrics))
+
+        self.recorder.flush_then(uid, report)
 
 
 def shard_main(conn: Connection, config: dict[str, Any]) -> None:

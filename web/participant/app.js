@@ -54,7 +54,7 @@ function setConn(cls, text) {
 
 const PHASES = { familiarization: "Practice", learning: "Learning", testing: "Testing" };
 
-let current = null;
+
 const drive = new DriveView($("drive"), null);
 const client = new SessionClient({
   message(msg) {
@@ -70,23 +70,21 @@ const client = new SessionClient({
   },
 });
 drive.client = client;
-drive.onBreak = () => post("/break", {});
+window.socnavDrive = drive; // for debugging and the browser tests
+drive.onBreak = startBreak;
 
-async function post(path, body) {
-  const res = await fetch(api(path), {
-    method: "POST",
-    headers: { "Content-Type": "application/json" },
-    body: JSON.stringify(body),
-  });
-  const data = await res.json().catch(() => ({}));
-  if (!res.ok) {
-    const d = data.detail;
-    const msg = typeof d === "string" ? d : Array.isArray(d) ? d.map((e) => e.msg).join("; ") : d?.message;
-    throw new Error(msg || `request failed (${res.status})`);
-  }
-  show(data);
+/** Start a break (from the driving view, before a trial). */
+async function startBreak() {
+  const res = await fetch(api("/break"), { method: "POST" });
+  if (res.ok) show(await res.json());
+}
+
+/** Submit a study step through study.js, then show the step the server answers with. */
+async function submitStep(step, payload) {
+  const state = await study.postStep(token, step, payload);
+  show(state);
   client.send({ type: "sync" });
-  return data;
+  return state;
 }
 
 async function refresh() {
@@ -100,7 +98,7 @@ async function refresh() {
 
 function show(state) {
   const step = state.step;
-  current = step;
+
   const p = state.progress;
   $("progress").textContent = p ? `step ${p.step} of ${p.steps}` : "";
   const cond = $("condition");
@@ -119,12 +117,6 @@ function show(state) {
   drive.hide();
   page.hidden = false;
   page.replaceChildren();
-  const submitters = {
-    consent: (payload) => post("/consent", payload),
-    questionnaire: (payload) => post("/questionnaire", payload),
-    ranking: (payload) => post("/ranking", payload),
-    break: () => post("/resume", {}),
-  };
   const titles = { consent: "Welcome", questionnaire: "Questionnaire", ranking: "Ranking",
     break: "Break", done: "Thank you" };
   $("phase").textContent = titles[step.kind] || step.kind;
@@ -136,7 +128,7 @@ function show(state) {
     done: study.renderDone,
   };
   const view = views[step.kind];
-  if (view) view(page, step, submitters[step.kind] || (async () => {}));
+  if (view) view(page, step, (payload) => submitStep(step, payload));
   else page.textContent = `This session has ended (${step.kind}).`;
 }
 

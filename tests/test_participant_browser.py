@@ -1,0 +1,54 @@
+"""The participant page in a real Chromium: consent, then drive with the keyboard."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.live.loadtest import Experimenter, ServerProcess
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def test_participant_consents_starts_and_drives_with_the_arrow_key(browser, tmp_path):
+    with ServerProcess(shards=1) as srv:
+        token = Experimenter(srv.base_url).enrol()
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"{srv.base_url}/p/{token}?stats=1")
+        # Consent (the study's view): tick the box and continue.
+        page.get_by_role("checkbox").check()
+        page.get_by_role("button", name="Continue").click()
+        page.wait_for_function("window.socnavDrive && window.socnavDrive.trial.status === 'ready'")
+        page.wait_for_function("window.socnavDrive.stats.fps > 5", timeout=15000)
+        page.screenshot(path=str(tmp_path / "ready.png"))
+        x0 = page.evaluate("window.socnavDrive.telemetry.x_m")
+        page.keyboard.press("Space")
+        page.wait_for_function("window.socnavDrive.trial.status === 'running'")
+        page.keyboard.down("ArrowUp")
+        page.wait_for_timeout(2500)
+        page.keyboard.up("ArrowUp")
+        tel = page.evaluate("window.socnavDrive.telemetry")
+        assert tel["status"] == "running"
+        assert tel["x_m"] - x0 > 1.0, (x0, tel)
+        frames = page.evaluate("window.socnavDrive.stats.fps")
+        assert frames > 10
+        page.screenshot(path=str(tmp_path / "driving.png"))
+        page.close()
