@@ -240,3 +240,19 @@ def test_non_finite_and_numpy_values_are_stored_as_json(running, store, sessions
         }
         (e,) = db.scalars(select(Event).where(Event.trial_id == t.id)).all()
         assert e.detail == {"clearance_m": 0.4, "ped": 2}
+
+
+def test_racing_interrupts_create_one_new_attempt(running, store, sessions):
+    from concurrent.futures import ThreadPoolExecutor
+
+    _token, spec = running
+    with ThreadPoolExecutor(4) as ex:
+        list(ex.map(lambda _: store.interrupt_trial_sync(spec.uid, "lost"), range(4)))
+    with sessions() as db:
+        pid = db.scalar(select(Trial.participant_id).where(Trial.uid == spec.uid))
+        attempts = db.scalars(
+            select(Trial.status).where(
+                Trial.participant_id == pid, Trial.phase == "learning", Trial.index == 0
+            )
+        ).all()
+    assert sorted(attempts) == ["interrupted", "pending"]

@@ -234,6 +234,14 @@ def compute_state(session: Session, p: Participant) -> ParticipantState:
     return ParticipantState(p, cfg, steps, current, index, latest, brk, done_ids)
 
 
+def _lock(session: Session, p: Participant) -> None:
+    """Serialise actions of one participant: SQLite's write lock, PostgreSQL's row lock."""
+    lock_for_write(session)
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(select(Participant.id).where(Participant.id == p.id).with_for_update())
+        session.refresh(p)
+
+
 def _check_active(p: Participant) -> None:
     if p.status in INACTIVE:
         raise conflict(("participant",), f"participant is {p.status}")
@@ -261,7 +269,7 @@ def _maybe_complete(session: Session, p: Participant) -> None:
 
 def give_consent(session: Session, p: Participant, submission_id: str | None) -> None:
     """Record consent (idempotent), lock the study version, and lay out every trial slot."""
-    lock_for_write(session)
+    _lock(session, p)
     _check_active(p)
     if p.consented_at is not None:
         return
@@ -290,7 +298,7 @@ def submit_questionnaire(
     session: Session, p: Participant, step_id: str, submission_id: str, answers: dict[str, int]
 ) -> bool:
     """Store a post-block questionnaire or the skill confidence; False when a replayed retry."""
-    lock_for_write(session)
+    _lock(session, p)
     _check_active(p)
     if _already(session, QuestionnaireAnswer, p, submission_id) or _already(
         session, SkillConfidence, p, submission_id
@@ -359,7 +367,7 @@ def submit_ranking(
     session: Session, p: Participant, step_id: str, submission_id: str, order: list[str]
 ) -> bool:
     """Store a complete ranking (order[0] = rank 1); False when a replayed retry."""
-    lock_for_write(session)
+    _lock(session, p)
     _check_active(p)
     if _already(session, Ranking, p, submission_id):
         return False
@@ -396,7 +404,7 @@ def submit_ranking(
 
 def start_break(session: Session, p: Participant) -> None:
     """Begin a break (only between trials); idempotent."""
-    lock_for_write(session)
+    _lock(session, p)
     _check_active(p)
     st = compute_state(session, p)
     if st.on_break is not None:
@@ -409,7 +417,7 @@ def start_break(session: Session, p: Participant) -> None:
 
 def end_break(session: Session, p: Participant) -> None:
     """End the current break; idempotent."""
-    lock_for_write(session)
+    _lock(session, p)
     _check_active(p)
     for b in session.scalars(
         select(ParticipantBreak).where(
@@ -422,8 +430,12 @@ def end_break(session: Session, p: Participant) -> None:
 # ---------------------------------------------------------------- trials (live session, admin)
 
 
-def trial_by_uid(session: Session, uid: str) -> Trial | None:
-    return session.scalar(select(Trial).where(Trial.uid == uid))
+def trial_by_uid(session: Session, uid: str, for_update: bool = False) -> Trial | None:
+    """The attempt with this uid; `for_update` row-locks it (PostgreSQL) for a status change."""
+    q = select(Trial).where(Trial.uid == uid)
+    if for_update:
+        q = q.with_for_update().execution_options(populate_existing=True)
+    return session.scalar(q)
 
 
 def trial_spec(t: Trial, cfg: StudyConfig) -> TrialSpec:
@@ -470,7 +482,7 @@ def current_trial(session: Session, token: str) -> TrialSpec | None:
 def start_trial(session: Session, uid: str) -> Trial:
     """pending -> running (idempotent when already running)."""
     lock_for_write(session)
-    t = trial_by_uid(session, uid)
+    t = trial_by_uid(session, uid, for_update=True)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
     if t.status == "running":
@@ -493,7 +505,7 @@ def start_trial(session: Session, uid: str) -> Trial:
 def finish_trial(session: Session, uid: str, metrics: dict[str, Any]) -> Trial:
     """running -> completed with metrics; a repeat call only merges metrics."""
     lock_for_write(session)
-    t = trial_by_uid(session, uid)
+    t = trial_by_uid(session, uid, for_update=True)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
     metrics = json_safe(metrics)
@@ -525,7 +537,7 @@ def _requeue(session: Session, t: Trial) -> Trial:
 def interrupt_trial(session: Session, uid: str, reason: str) -> Trial | None:
     """running -> interrupted (samples kept) and a new attempt offered; None if not running."""
     lock_for_write(session)
-    t = trial_by_uid(session, uid)
+    t = trial_by_uid(session, uid, for_update=True)
     if t is None or t.status != "running":
         return None
     t.status = "interrupted"
@@ -539,7 +551,7 @@ def interrupt_trial(session: Session, uid: str, reason: str) -> Trial | None:
 def invalidate_trial(session: Session, uid: str, reason: str) -> Trial:
     """Experimenter: the attempt does not count; it is re-queued (the participant runs it next)."""
     lock_for_write(session)
-    t = trial_by_uid(session, uid)
+    t = trial_by_uid(session, uid, for_update=True)
     if t is None:
         raise StudyError(404, ("uid",), f"no trial {uid!r}", "not_found")
     if t.status == "invalidated":
