@@ -1,8 +1,9 @@
 """Reciprocal velocity obstacles, vectorised over candidates x obstacles.
 
 Velocity space is the floor's (x east, y north, m/s). The robot is represented by its control
-point and a command by the velocity of `assist.velocity_map`. For an obstacle B (a pedestrian or a group disc) at
-relative position p = p_B - p_A with combined radius R, the reciprocal velocity obstacle is
+point and a command by the velocity of `assist.velocity_map`. For an obstacle B (a pedestrian
+or a group disc) at relative position p = p_B - p_A with combined radius R, the reciprocal
+velocity obstacle is
 
     RVO_{A|B} = { v : the ray t (v - apex), t in [0, T], enters the disc |x - p| < R },
     apex = (1 - alpha) v_A + alpha v_B,
@@ -27,17 +28,23 @@ class ConeSet:
     """The obstacles of one tick as seen from the robot's control point.
 
     - `rel_pos_m` (M, 2): p_B - p_A; `apex_mps` (M, 2): (1 - alpha) v_A + alpha v_B.
-    - `radius_personal_m`, `radius_intimate_m` (M,): combined radii R for the two tiers.
+    - `radius_personal_m`, `radius_intimate_m` (M,): combined radii R for the two tiers;
+      `radius_contact_m` (M,): robot + obstacle radius (touching) + a small buffer, for the
+      fallback's time to collision.
     - `is_group` (M,) bool: a group disc rather than a single pedestrian.
-    - `horizon_s`: the truncation T.
+    - `horizon_s`: the truncation T of the intimate cones; `personal_horizon_s` that of the
+      personal cones (<= T). A candidate keeps personal space if it enters no personal disc
+      within `personal_horizon_s` and no intimate disc within T.
     """
 
     rel_pos_m: np.ndarray
     apex_mps: np.ndarray
     radius_personal_m: np.ndarray
     radius_intimate_m: np.ndarray
+    radius_contact_m: np.ndarray
     is_group: np.ndarray
     horizon_s: float
+    personal_horizon_s: float
 
     @property
     def n(self) -> int:
@@ -50,8 +57,10 @@ class ConeSet:
             self.apex_mps[keep],
             self.radius_personal_m[keep],
             self.radius_intimate_m[keep],
+            self.radius_contact_m[keep],
             self.is_group[keep],
             self.horizon_s,
+            self.personal_horizon_s,
         )
 
 
@@ -67,13 +76,22 @@ def build_cones(
     intimate_margin_m: float,
     alpha: float,
     horizon_s: float,
+    contact_buffer_m: float = 0.0,
+    personal_horizon_s: float | None = None,
 ) -> ConeSet:
     """One cone per obstacle disc; radii = robot + obstacle + the band's clearance."""
     rel = obs_pos_m - robot_pos_m[None, :]
     apex = (1.0 - alpha) * robot_vel_mps[None, :] + alpha * obs_vel_mps
     base = obs_radius_m + robot_radius_m
     return ConeSet(
-        rel, apex, base + personal_margin_m, base + intimate_margin_m, is_group, horizon_s
+        rel,
+        apex,
+        base + personal_margin_m,
+        base + intimate_margin_m,
+        base + contact_buffer_m,
+        is_group,
+        horizon_s,
+        horizon_s if personal_horizon_s is None else min(personal_horizon_s, horizon_s),
     )
 
 
@@ -100,6 +118,19 @@ def _pair_terms(
     return ux, b, px * px + py * py
 
 
+def _closest_d2(
+    s_free: np.ndarray, a: np.ndarray, b: np.ndarray, pp: np.ndarray, horizon_s: float
+) -> np.ndarray:
+    """d^2 = |p|^2 - s (2 u.p - s |u|^2) with s = clip(u.p / |u|^2, 0, horizon)."""
+    s = np.clip(s_free, 0.0, horizon_s)
+    d2 = s * a
+    d2 -= b
+    d2 -= b
+    d2 *= s
+    d2 += pp
+    return d2
+
+
 def unsafe_masks(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> tuple[np.ndarray, np.ndarray]:
     """(unsafe_personal, unsafe_intimate): (C,) bool, inside some cone of that tier."""
     up, ui, _ = evaluate(vx, vy, cones, want_ttc=False)
@@ -111,9 +142,11 @@ def evaluate(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Cone membership of C candidate velocities against M cones, in one pass.
 
-    Returns (unsafe_personal, unsafe_intimate, ttc_intimate): (C,) bools and, when `want_ttc`
+    Returns (unsafe_personal, unsafe_intimate, ttc_contact): (C,) bools and, when `want_ttc`
     (or None: only when every candidate is unsafe in the intimate tier), the smallest time (s)
-    to enter an intimate disc (0 if inside and approaching, inf if never; not truncated).
+    to touch a pedestrian (robot + pedestrian radius; 0 if touching and approaching, inf if
+    never; not truncated; group discs do not count): the original RVO's time to collision
+    for the fallback penalty.
 
     Membership: with s = clip(u.p / |u|^2, 0, T), the closest approach of p to the segment
     [0, u T] is d^2 = |p|^2 - s (2 u.p - s |u|^2), compared with R^2. Requiring u.p > 0 makes
@@ -124,35 +157,33 @@ def evaluate(
         z = np.zeros(n_c, dtype=bool)
         return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
     a, b, pp = _pair_terms(vx, vy, cones)
-    s = np.maximum(a, _EPS)
-    np.divide(b, s, out=s)
-    np.clip(s, 0.0, cones.horizon_s, out=s)
-    d2 = s * a  # d2 = pp - s (2 b - s a), in place
-    d2 -= b
-    d2 -= b
-    d2 *= s
-    d2 += pp[None, :]
     approaching = b > 0.0
     r_p2 = cones.radius_personal_m * cones.radius_personal_m
     r_i2 = cones.radius_intimate_m * cones.radius_intimate_m
-    unsafe_p = ((d2 < r_p2[None, :]) & approaching).any(axis=1)
-    in_i = (d2 < r_i2[None, :]) & approaching
-    unsafe_i = in_i.any(axis=1)
+    s_free = np.maximum(a, _EPS)
+    np.divide(b, s_free, out=s_free)
+    unsafe_i = ((_closest_d2(s_free, a, b, pp, cones.horizon_s) < r_i2) & approaching).any(axis=1)
+    if cones.personal_horizon_s < cones.horizon_s:
+        d2p = _closest_d2(s_free, a, b, pp, cones.personal_horizon_s)
+    else:
+        d2p = _closest_d2(s_free, a, b, pp, cones.horizon_s)
+    unsafe_p = ((d2p < r_p2) & approaching).any(axis=1) | unsafe_i
     if want_ttc is None:
         want_ttc = bool(unsafe_i.all())
     ttc = None
     if want_ttc:
-        c = pp - r_i2
+        c = pp - cones.radius_contact_m * cones.radius_contact_m
         disc = b * b - a * c[None, :]
         hit = approaching & (disc >= 0.0)
         t = (b - np.sqrt(np.where(hit, disc, 0.0))) / np.maximum(a, _EPS)
         t = np.where(hit, np.maximum(t, 0.0), np.inf)
+        t[:, cones.is_group] = np.inf  # one touches people, not a group's region
         ttc = t.min(axis=1)
     return unsafe_p, unsafe_i, ttc
 
 
 def time_to_collision_s(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> np.ndarray:
-    """Smallest time (s) at which candidate velocities enter an intimate disc (C,)."""
+    """Smallest time (s) at which candidate velocities touch an obstacle disc (C,)."""
     ttc = evaluate(vx, vy, cones, want_ttc=True)[2]
     assert ttc is not None
     return ttc

@@ -35,6 +35,9 @@ class GoalGuide:
         self._replan = replan_distance_m
         self.path: np.ndarray | None = None
         self.replans = 0
+        self.reproject_m = 0.02
+        self._last_xy: np.ndarray | None = None
+        self._target = self.goal_xy
 
     def _plan(self, xy: np.ndarray) -> None:
         try:
@@ -57,8 +60,13 @@ class GoalGuide:
         return target
 
     def velocity(self, xy: np.ndarray) -> np.ndarray:
-        """v_goal (2,): `speed_mps` towards the pursued point, slowing within 1 m of the goal."""
-        target = self.target(xy)
+        """v_goal (2,): `speed_mps` towards the pursued point, slowing within 1 m of the goal.
+
+        The pursued point is re-projected only after the robot moved `reproject_m` (2 cm)."""
+        if self._last_xy is None or float(np.hypot(*(xy - self._last_xy))) > self.reproject_m:
+            self._target = self.target(xy)
+            self._last_xy = np.array(xy, dtype=np.float64)
+        target = self._target
         delta = target - xy
         dist = float(np.hypot(delta[0], delta[1]))
         if dist < 1e-9:

@@ -120,12 +120,23 @@ class GroupTracker:
         self._ids = np.zeros(0, dtype=np.int64)
         self._score = np.zeros((0, 0))
         self._t_s: float | None = None
+        self._members: list[np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget every relation (a new trial)."""
         self._ids = np.zeros(0, dtype=np.int64)
         self._score = np.zeros((0, 0))
         self._t_s = None
+        self._members = None
+
+    def refresh(
+        self, ids: np.ndarray, pos_m: np.ndarray, vel_mps: np.ndarray, radius_m: np.ndarray
+    ) -> GroupDiscs | None:
+        """The last tick's memberships with discs at the current positions (between updates);
+        None if the pedestrians changed since (then call `update`)."""
+        if self._members is None or not np.array_equal(ids, self._ids):
+            return None
+        return group_discs(self._members, pos_m, vel_mps, radius_m)
 
     def update(
         self,
@@ -139,6 +150,7 @@ class GroupTracker:
         n = int(ids.shape[0])
         if n < 2:
             self._ids, self._score, self._t_s = np.asarray(ids, np.int64), np.zeros((n, n)), t_s
+            self._members = []
             return group_discs([], pos_m, vel_mps, radius_m)
         now = relation_matrix(pos_m, vel_mps, *self._rule).astype(np.float64)
         score = now.copy()
@@ -157,4 +169,5 @@ class GroupTracker:
         self._ids = np.array(ids, dtype=np.int64)
         self._score = score
         self._t_s = t_s
-        return group_discs(connected_groups(score >= 0.5), pos_m, vel_mps, radius_m)
+        self._members = connected_groups(score >= 0.5)
+        return group_discs(self._members, pos_m, vel_mps, radius_m)

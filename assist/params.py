@@ -20,7 +20,7 @@ class AssistParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    # --- the robot (sim.robot.FREIGHT = DESIGN "Robot: Fetch Freight base") -----------------------------------
+    # --- the robot (sim.robot.FREIGHT, i.e. DESIGN "Robot: Fetch Freight base") ---------
     robot_radius_m: float = Field(FREIGHT.radius_m, gt=0, description="Footprint radius (DESIGN).")
     v_max_mps: float = Field(
         FREIGHT.v_forward_max_mps, gt=0, description="Forward speed limit (DESIGN, controller)."
@@ -70,11 +70,23 @@ class AssistParams(BaseModel):
     cone_horizon_s: float = Field(
         3.0, gt=0, description="A candidate is unsafe only if it enters within this (DESIGN)."
     )
+    personal_horizon_s: float = Field(
+        3.0,
+        gt=0,
+        description="Horizon of the personal-space cones (<= cone_horizon_s); the personal "
+        "tier also keeps the intimate cones over cone_horizon_s.",
+    )
     personal_margin_m: float = Field(
         1.2, gt=0, description="Personal-space clearance, edge to edge (Hall 1966, DESIGN)."
     )
     intimate_margin_m: float = Field(
         0.45, gt=0, description="Intimate-space clearance, edge to edge (Hall 1966, DESIGN)."
+    )
+    fallback_buffer_m: float = Field(
+        0.2,
+        ge=0,
+        description="The fallback's time to collision is to this clearance, not to touching, "
+        "so that prediction errors of a few cm do not end in contact (tuned).",
     )
     fallback_safety: float = Field(
         7.5, ge=0, description="Penalty factor safety / time_to_collision (RVO code, DESIGN)."
@@ -112,6 +124,19 @@ class AssistParams(BaseModel):
     )
     group_heading_min_speed_mps: float = Field(
         0.1, ge=0, description="Headings only count above this speed (SPENCER)."
+    )
+    group_max_radius_m: float = Field(
+        2.0,
+        gt=0,
+        description="Clusters whose enclosing disc is larger are not group regions (tuned): "
+        "single linkage chains whole streams of people walking the same way; a stream may "
+        "be crossed through its gaps, so only its members' own cones apply.",
+    )
+    group_update_period_s: float = Field(
+        0.05,
+        ge=0,
+        description="Relations are re-evaluated at this period (20 Hz, a people tracker's "
+        "rate); discs follow the members every tick.",
     )
     group_smoothing_s: float = Field(
         0.5, gt=0, description="Time constant of the relation smoothing (tuned)."

@@ -104,6 +104,7 @@ class Assistant:
         self._goal = self._make_goal(goal)
         self.previous: Decision | None = None
         self.last_groups: GroupDiscs | None = None
+        self._group_t_s: float | None = None
 
     def _make_goal(self, goal_xy: tuple[float, float]) -> GoalGuide:
         p = self.params
@@ -119,6 +120,7 @@ class Assistant:
         """Start a new trial: forget the previous decision and the group relations."""
         self.previous = None
         self.last_groups = None
+        self._group_t_s = None
         self._groups.reset()
         if goal_xy is not None:
             self._goal = self._make_goal(goal_xy)
@@ -134,6 +136,51 @@ class Assistant:
         v = min(max(v, p.v_min_mps), p.v_max_mps)
         w = min(max(w, -p.omega_max_radps), p.omega_max_radps)
         return Command(v, w)
+
+    def _update_groups(self, state: WorldState) -> GroupDiscs:
+        """Relations every `group_update_period_s` (a tracker's rate); discs every tick."""
+        p = self.params
+        due = (
+            self._group_t_s is None
+            or state.t_s - self._group_t_s >= p.group_update_period_s - 1e-9
+            or state.t_s < self._group_t_s
+        )
+        groups = None
+        if not due:
+            groups = self._groups.refresh(
+                state.ped_ids, state.ped_pos_m, state.ped_vel_mps, state.ped_radius_m
+            )
+        if groups is None:
+            groups = self._groups.update(
+                state.ped_ids, state.ped_pos_m, state.ped_vel_mps, state.ped_radius_m, state.t_s
+            )
+            self._group_t_s = state.t_s
+        return groups
+
+    def static_safe_nearest(self, state: WorldState, command: Command) -> Command:
+        """The statically safe candidate nearest to `command` (normalised axes); the command
+        itself when it is safe. Lets a peer controller (ORCA in the bench) share the filter."""
+        p = self.params
+        r = state.robot
+        u = self.clamp(command)
+        cv, cw = self._cand_v, self._cand_w
+        cv[-3:], cw[-3:] = (u.v_mps, u.v_mps, 0.0), (u.omega_radps, u.omega_radps, 0.0)
+        self._speeds[-N_EXTRA:] = cv[-N_EXTRA:]
+        self._omegas[-N_EXTRA:] = cw[-N_EXTRA:]
+        clearance = self._static.clearance_m(
+            (r.x_m, r.y_m, r.theta_rad),
+            (r.v_mps, r.omega_radps),
+            self._speeds,
+            self._omegas,
+            self._v_idx,
+            self._w_idx,
+        )
+        ok = self._static.safe_mask(clearance, p.static_margin_m)
+        if ok[-3]:
+            return u
+        d = ((cv - u.v_mps) / p.v_max_mps) ** 2 + ((cw - u.omega_radps) / p.omega_max_radps) ** 2
+        k = int(np.argmin(np.where(ok, d, np.inf)))
+        return Command(float(cv[k]), float(cw[k]))
 
     def _objective(
         self,
@@ -226,16 +273,15 @@ class Assistant:
         origin = np.array([r.x_m + d * np.cos(th), r.y_m + d * np.sin(th)])
         ax, ay = self.velocity_map.world(r.v_mps, r.omega_radps, th)
         robot_vel = np.array([float(ax), float(ay)])
-        groups = self._groups.update(
-            state.ped_ids, state.ped_pos_m, state.ped_vel_mps, state.ped_radius_m, state.t_s
-        )
+        groups = self._update_groups(state)
         self.last_groups = groups
-        if groups.n:
-            obs_pos = np.vstack([state.ped_pos_m, groups.centre_m])
-            obs_vel = np.vstack([state.ped_vel_mps, groups.velocity_mps])
-            obs_rad = np.concatenate([state.ped_radius_m, groups.radius_m])
+        regions = np.flatnonzero(groups.radius_m <= p.group_max_radius_m)
+        if regions.shape[0]:
+            obs_pos = np.vstack([state.ped_pos_m, groups.centre_m[regions]])
+            obs_vel = np.vstack([state.ped_vel_mps, groups.velocity_mps[regions]])
+            obs_rad = np.concatenate([state.ped_radius_m, groups.radius_m[regions]])
             is_group = np.concatenate(
-                [np.zeros(state.n_pedestrians, bool), np.ones(groups.n, bool)]
+                [np.zeros(state.n_pedestrians, bool), np.ones(regions.shape[0], bool)]
             )
         else:
             obs_pos, obs_vel = state.ped_pos_m, state.ped_vel_mps
@@ -252,6 +298,8 @@ class Assistant:
             p.intimate_margin_m,
             p.alpha,
             p.cone_horizon_s,
+            p.fallback_buffer_m,
+            p.personal_horizon_s,
         )
         active = all_cones.subset(cn.reachable(all_cones, self._max_speed))
         unsafe_p, unsafe_i, ttc = cn.evaluate(vx, vy, active)
@@ -275,8 +323,9 @@ class Assistant:
             else:
                 tier, allowed = "fallback", np.ones(idx.shape[0], bool)
                 assert ttc is not None
+                # the original RVO penalty: safety / ttc + |v - v_pref| (not squared)
                 penalty = p.fallback_safety / np.maximum(ttc, 1e-3)
-                k = int(np.argmin(cost + penalty))
+                k = int(np.argmin(np.sqrt(cost) + penalty))
         chosen = int(idx[k])
         v_opt = Command(float(cv[chosen]), float(cw[chosen]))
 

@@ -98,8 +98,8 @@ def test_time_to_collision_head_on():
         3.0,
     )
     ttc = cn.time_to_collision_s(np.array([1.0, 0.0]), np.array([0.0, 2.0]), cones)
-    # closing at 2 m/s from 5 m to R = 0.3 + 0.35 + 0.45 = 1.1 m: 1.95 s
-    assert abs(ttc[0] - 1.95) < 1e-9
+    # closing at 2 m/s from 5 m to touching at R = 0.3 + 0.35 = 0.65 m: 2.175 s
+    assert abs(ttc[0] - 2.175) < 1e-9
     assert np.isinf(ttc[1])
 
 

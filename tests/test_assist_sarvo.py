@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -25,9 +26,10 @@ def _cones_for(a: Assistant, state, decision):
     d = p.control_point_offset_m
     origin = np.array([r.x_m + d * math.cos(r.theta_rad), r.y_m + d * math.sin(r.theta_rad)])
     g = a.last_groups
-    pos = np.vstack([state.ped_pos_m, g.centre_m])
-    vel = np.vstack([state.ped_vel_mps, g.velocity_mps])
-    rad = np.concatenate([state.ped_radius_m, g.radius_m])
+    use = g.radius_m <= p.group_max_radius_m  # the group regions (streams are not)
+    pos = np.vstack([state.ped_pos_m, g.centre_m[use]])
+    vel = np.vstack([state.ped_vel_mps, g.velocity_mps[use]])
+    rad = np.concatenate([state.ped_radius_m, g.radius_m[use]])
     vax, vay = a.velocity_map.world(r.v_mps, r.omega_radps, r.theta_rad)
     return cn.build_cones(
         origin,
@@ -199,7 +201,7 @@ def _drive(a: Assistant, ped_pos, ped_vel, goal_xy, seconds=10.0, start=(3.0, 6.
 
 def _crosses(track, i: int, j: int) -> bool:
     """Did the robot pass between members i and j (cross the segment joining them)?"""
-    for (x0, y0, p0), (x1, y1, p1) in zip(track, track[1:], strict=False):
+    for (x0, y0, p0), (x1, y1, _p1) in itertools.pairwise(track):
         a, b = p0[i], p0[j]
         ab = b - a
         d1 = ab[0] * (y0 - a[1]) - ab[1] * (x0 - a[0])

@@ -1,0 +1,211 @@
+"""`socnav bench assist --closed-loop`: simulated trials under three controllers.
+
+A scripted operator drives straight at the goal along the layout's shortest path
+(`sim.paths.path_operator`, pure pursuit, no avoidance of people). The robot executes:
+- `unassisted`: the operator's command as is;
+- `sarvo`: SA-RVO's v_opt for that command;
+- `orca`: the velocity ORCA (RVO2 via the `pyrvo` wheel, bench-only) chooses for the robot
+  among the pedestrians, with the same radii as SA-RVO's personal tier (robot radius + personal
+  margin against each pedestrian's radius) and the operator's command as preferred velocity,
+  both mapped by SA-RVO's velocity map; the result is turned back into (v, omega) by the same
+  map and, since ORCA here sees only people, passed through the same static pre-filter.
+Every trial: the three scenarios x both halls x `seeds` seeds; a trial fails when the goal is
+not reached within `time_limit_s`.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from assist.params import AssistParams
+from assist.sarvo import Assistant
+from sim.paths import path_operator
+from sim.state import Command, WorldState
+from sim.world import World
+
+CONTROLLERS = ("unassisted", "sarvo", "orca")
+SCENARIOS = ("approach", "crossing", "random")
+HALLS = ("hall-a", "hall-b")
+
+
+class OrcaController:
+    """ORCA (pyrvo) choosing the robot's velocity each tick; the crowd as reciprocal agents."""
+
+    def __init__(self, assistant: Assistant, n_pedestrians: int) -> None:
+        import pyrvo
+
+        p = assistant.params
+        self._assistant = assistant
+        self._vm = assistant.velocity_map
+        self._sim = pyrvo.RVOSimulator(
+            1.0 / 60.0, 10.0, 16, p.cone_horizon_s, 1.0, 0.35, p.v_max_mps
+        )
+        self._sim.add_agent((0.0, 0.0))
+        self._sim.set_agent_radius(0, p.robot_radius_m + p.personal_margin_m)
+        self._sim.set_agent_max_speed(0, p.v_max_mps)
+        for _ in range(n_pedestrians):
+            self._sim.add_agent((0.0, 0.0))
+
+    def command(self, state: WorldState, u_op: Command) -> Command:
+        r = state.robot
+        th = r.theta_rad
+        d = self._assistant.params.control_point_offset_m
+        sim = self._sim
+        sim.set_agent_position(0, (r.x_m + d * np.cos(th), r.y_m + d * np.sin(th)))
+        vx, vy = self._vm.world(r.v_mps, r.omega_radps, th)
+        sim.set_agent_velocity(0, (float(vx), float(vy)))
+        px, py = self._vm.world(u_op.v_mps, u_op.omega_radps, th)
+        sim.set_agent_pref_velocity(0, (float(px), float(py)))
+        for i in range(state.n_pedestrians):
+            pos = state.ped_pos_m[i]
+            vel = state.ped_vel_mps[i]
+            sim.set_agent_position(i + 1, (float(pos[0]), float(pos[1])))
+            sim.set_agent_velocity(i + 1, (float(vel[0]), float(vel[1])))
+            sim.set_agent_pref_velocity(i + 1, (float(vel[0]), float(vel[1])))
+            sim.set_agent_radius(i + 1, float(state.ped_radius_m[i]))
+            sim.set_agent_max_speed(i + 1, 2.0)
+        sim.do_step()
+        v = sim.get_agent_velocity(0)
+        cmd = Command(*self._vm.command_for(v.x, v.y, th))
+        return self._assistant.static_safe_nearest(state, cmd)
+
+
+def _entries(clearance: np.ndarray, threshold_m: float, hysteresis_m: float) -> int:
+    """Interim: entry events per pedestrian with exit hysteresis (replace by sim.metrics)."""
+    total = 0
+    inside = np.zeros(clearance.shape[1], dtype=bool)
+    for row in clearance:
+        enter = ~inside & (row < threshold_m)
+        total += int(np.count_nonzero(enter))
+        inside = (inside | enter) & ~(row > threshold_m + hysteresis_m)
+    return total
+
+
+def run_trial(
+    layout: str,
+    scenario: str,
+    seed: int,
+    controller: str,
+    time_limit_s: float = 90.0,
+    params: AssistParams | None = None,
+) -> dict[str, Any]:
+    """One closed-loop trial; returns its measures."""
+    world = World()
+    state = world.reset(layout, scenario, seed)
+    operator = path_operator(world.layout)
+    p = params if params is not None else AssistParams()
+    assistant = Assistant(world.layout, p)
+    choose: Callable[[WorldState, Command], Command]
+    if controller == "unassisted":
+
+        def choose(s: WorldState, u: Command) -> Command:
+            return u
+    elif controller == "sarvo":
+
+        def choose(s: WorldState, u: Command) -> Command:
+            return assistant.decide(s, u).v_opt
+    elif controller == "orca":
+        orca = OrcaController(assistant, state.n_pedestrians)
+        choose = orca.command
+    else:
+        raise ValueError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
+    robot_r = p.robot_radius_m
+    clear_rows = []
+    ped_contacts: set[str] = set()
+    ped_collisions = obstacle_collisions = 0
+    obs_contacts: set[str] = set()
+    decide_s = 0.0
+    max_ticks = round(time_limit_s * 60)
+    for _ in range(max_ticks):
+        u = operator.command(state.robot)
+        t0 = time.perf_counter()
+        cmd = choose(state, u)
+        decide_s += time.perf_counter() - t0
+        state = world.step(cmd)
+        rp = np.array([state.robot.x_m, state.robot.y_m])
+        if state.n_pedestrians:
+            dist = np.linalg.norm(state.ped_pos_m - rp, axis=1)
+            clear_rows.append(dist - state.ped_radius_m - robot_r)
+        now_p = {c.other_id for c in state.contacts if c.kind == "pedestrian"}
+        now_o = {c.other_id for c in state.contacts if c.kind == "obstacle"}
+        ped_collisions += len(now_p - ped_contacts)
+        obstacle_collisions += len(now_o - obs_contacts)
+        ped_contacts, obs_contacts = now_p, now_o
+        if state.goal_reached:
+            break
+    clearance = np.array(clear_rows) if clear_rows else np.zeros((0, 0))
+    return {
+        "layout": layout,
+        "scenario": scenario,
+        "seed": seed,
+        "controller": controller,
+        "success": bool(state.goal_reached),
+        "time_s": state.t_s,
+        "intimate_intrusions": _entries(clearance, p.intimate_margin_m, 0.1),
+        "personal_intrusions": _entries(clearance, p.personal_margin_m, 0.1),
+        "pedestrian_collisions": ped_collisions,
+        "obstacle_collisions": obstacle_collisions,
+        "min_clearance_m": float(clearance.min()) if clearance.size else None,
+        "controller_ms_mean": 1e3 * decide_s / max(1, state.tick),
+    }
+
+
+def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-controller means per trial, success rate and median time to goal."""
+    n = len(trials)
+    ok = [t["time_s"] for t in trials if t["success"]]
+    return {
+        "trials": n,
+        "intimate_intrusions_per_trial": sum(t["intimate_intrusions"] for t in trials) / n,
+        "personal_intrusions_per_trial": sum(t["personal_intrusions"] for t in trials) / n,
+        "collisions_per_trial": sum(t["pedestrian_collisions"] for t in trials) / n,
+        "pedestrian_collisions_total": sum(t["pedestrian_collisions"] for t in trials),
+        "obstacle_collisions_per_trial": sum(t["obstacle_collisions"] for t in trials) / n,
+        "success_rate": len(ok) / n,
+        "time_to_goal_s_median": statistics.median(ok) if ok else None,
+        "controller_ms_mean": statistics.fmean(t["controller_ms_mean"] for t in trials),
+    }
+
+
+def run_closed_loop(
+    seeds: int = 10,
+    time_limit_s: float = 90.0,
+    params: AssistParams | None = None,
+    controllers: tuple[str, ...] = CONTROLLERS,
+    halls: tuple[str, ...] = HALLS,
+    scenarios: tuple[str, ...] = SCENARIOS,
+) -> dict[str, Any]:
+    """All trials; the JSON object that `socnav bench assist --closed-loop` prints."""
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"controllers": {}, "failures": []}
+    for c in controllers:
+        trials = [
+            run_trial(h, s, seed, c, time_limit_s, params)
+            for h in halls
+            for s in scenarios
+            for seed in range(seeds)
+        ]
+        out["controllers"][c] = summarise(trials)
+        out["failures"] += [
+            {k: t[k] for k in ("controller", "layout", "scenario", "seed")}
+            for t in trials
+            if not t["success"]
+        ]
+    un = out["controllers"].get("unassisted")
+    sa = out["controllers"].get("sarvo")
+    if un and sa and un["intimate_intrusions_per_trial"] > 0:
+        out["sarvo_intimate_reduction"] = 1.0 - (
+            sa["intimate_intrusions_per_trial"] / un["intimate_intrusions_per_trial"]
+        )
+    if un and sa and un["time_to_goal_s_median"] and sa["time_to_goal_s_median"]:
+        out["sarvo_time_ratio"] = sa["time_to_goal_s_median"] / un["time_to_goal_s_median"]
+    out["seeds"] = seeds
+    out["time_limit_s"] = time_limit_s
+    out["metrics"] = "interim counter in assist.closed_loop (sim.metrics not yet available)"
+    out["wall_s"] = time.perf_counter() - t0
+    return out
