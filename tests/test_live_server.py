@@ -233,7 +233,7 @@ def test_a_connection_lost_beyond_the_grace_interrupts_and_reoffers(server, hall
     hs.x = 1.0
     asyncio.run(hs.run(1.5))
     time.sleep(4.5)  # beyond the 3 s grace
-    trials = [t for t in trials_of(server, hall_token) if t.phase == "learning" and t.index == 1]
+    trials = [t for t in trials_of(server, hall_token) if t.phase == "learning" and t.index == 0]
     assert [t.status for t in trials] == ["interrupted", "pending"]
 
 
@@ -266,7 +266,7 @@ def test_sigkill_mid_trial_keeps_samples_and_the_participant_resumes(tmp_path):
         assert last_t >= clock_at_kill - 1.0, (last_t, clock_at_kill)
         assert ticks == list(range(1, len(ticks) + 1))  # no gaps, no duplicates
         srv.start()  # the same database
-        trials = [t for t in trials_of(srv, tok) if t.phase == "learning" and t.index == 1]
+        trials = [t for t in trials_of(srv, tok) if t.phase == "learning" and t.index == 0]
         assert [t.status for t in trials] == ["interrupted", "pending"]
         hs2 = HeadlessSession(srv.base_url, tok)
         asyncio.run(hs2.run(2.0, start=False))
