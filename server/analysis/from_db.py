@@ -161,7 +161,10 @@ def analysis_config(config: dict[str, Any], measures: Iterable[str]) -> Analysis
             spec = spec.model_copy(update={"conditions": assisted})
         specs[m] = spec
     for item in cfg.questionnaire:
-        specs[item.id] = MeasureSpec(conditions=cfg.resolve(item.applies_to))
+        specs[item.id] = MeasureSpec(
+            conditions=cfg.resolve(item.applies_to), label=item.id.replace("_", " ").capitalize()
+        )
+    specs["skill_confidence"] = MeasureSpec(label="Skill confidence")
     return AnalysisConfig(
         conditions=names,
         measures=specs,

@@ -1,0 +1,827 @@
+// The experimenter dashboard: a hash-routed single page over the admin API.
+//   #/studies            studies, create from a template
+//   #/study/ID           participants (enrol, link, Williams row, progress, withdraw/replace),
+//                        configuration (edit until locked, then a new version), export
+//   #/participant/ID     trials (invalidate with a reason, replay), answers, rankings, notes
+//   #/live               every active session; watch one (camera + top-down frames, telemetry)
+//   #/results/ID         Table I, Table II, the preference figure, per-participant drill-down
+//   #/replay/UID         a trial's recorded samples on the top-down view
+//   #/audit              the hash-chained audit log
+
+import { ApiError, api, h, num, setCsrf, when } from "./api.js";
+import { LiveMonitor } from "./monitor.js";
+import { replayPlayer } from "./replay.js";
+
+const main = document.getElementById("main");
+const flash = document.getElementById("flash");
+const nav = document.getElementById("nav");
+let user = null;
+let cleanup = [];
+
+// ---------------------------------------------------------------- helpers
+
+function say(text, kind = "info") {
+  flash.className = `flash ${kind}`;
+  flash.textContent = text;
+  flash.hidden = !text;
+}
+
+function errorText(err) {
+  return err instanceof ApiError ? err.message : String(err);
+}
+
+/** Replace the page content; focus the heading so screen readers announce the new page. */
+function page(title, ...content) {
+  const heading = h("h1", { tabindex: -1 }, title);
+  main.replaceChildren(heading, ...content);
+  document.title = `${title} · socnav-assist dashboard`;
+  heading.focus({ preventScroll: true });
+  return heading;
+}
+
+function table(caption, columns, rows, attrs = {}) {
+  return h(
+    "table",
+    { class: "data", ...attrs },
+    caption ? h("caption", {}, caption) : null,
+    h("thead", {}, h("tr", {}, columns.map((c) => h("th", { scope: "col" }, c)))),
+    h(
+      "tbody",
+      {},
+      rows.length ? rows : h("tr", {}, h("td", { colspan: columns.length, class: "empty" }, "None yet.")),
+    ),
+  );
+}
+
+/** Ask for a reason in a modal dialog; resolves to the text, or null when cancelled. */
+function askReason(title, label = "Reason") {
+  return new Promise((resolve) => {
+    const input = h("textarea", { id: "reason-input", required: true, rows: 3, maxlength: 2000 });
+    const dialog = h(
+      "dialog",
+      { class: "reason-dialog", "aria-labelledby": "reason-title" },
+      h(
+        "form",
+        { method: "dialog" },
+        h("h2", { id: "reason-title" }, title),
+        h("label", { for: "reason-input" }, label),
+        input,
+        h(
+          "div",
+          { class: "actions" },
+          h("button", { type: "submit", value: "ok", class: "primary", id: "reason-ok" }, "Confirm"),
+          h("button", { type: "button", onclick: () => dialog.close("cancel") }, "Cancel"),
+        ),
+      ),
+    );
+    dialog.addEventListener("close", () => {
+      const text = input.value.trim();
+      dialog.remove();
+      resolve(dialog.returnValue === "ok" && text ? text : null);
+    });
+    document.body.append(dialog);
+    dialog.showModal();
+    input.focus();
+  });
+}
+
+async function copyText(text, button) {
+  try {
+    await navigator.clipboard.writeText(text);
+    button.textContent = "Copied";
+  } catch {
+    button.textContent = "Select and copy";
+  }
+  setTimeout(() => (button.textContent = "Copy link"), 2000);
+}
+
+function linkField(p) {
+  const id = `link-${p.id}`;
+  const input = h("input", {
+    id,
+    type: "text",
+    readonly: true,
+    value: p.link,
+    class: "link",
+    "aria-label": `Participant link of ${p.code}`,
+    onfocus: (e) => e.target.select(),
+  });
+  const button = h("button", { type: "button", class: "small" }, "Copy link");
+  button.addEventListener("click", () => copyText(p.link, button));
+  return h("span", { class: "linkfield" }, input, button);
+}
+
+function progressCell(p) {
+  const pr = p.progress;
+  return h(
+    "span",
+    { class: "progress" },
+    h("progress", { value: pr.done, max: pr.steps, "aria-label": `progress of ${p.code}` }),
+    ` ${pr.done}/${pr.steps}`,
+    pr.current_step ? h("span", { class: "step" }, ` · ${pr.current_step}`) : null,
+    pr.on_break ? h("span", { class: "badge" }, "on a break") : null,
+  );
+}
+
+function statusBadge(status) {
+  return h("span", { class: `badge status-${status}` }, status);
+}
+
+/** Download the study's export zip (POST, recorded in the audit log). */
+async function downloadExport(studyId, button) {
+  button.disabled = true;
+  say("Preparing the export…");
+  try {
+    const res = await api("POST", `/api/admin/studies/${studyId}/export`, undefined, { raw: true });
+    const blob = await res.blob();
+    const dispo = res.headers.get("Content-Disposition") || "";
+    const match = /filename="?([^";]+)"?/.exec(dispo);
+    const name = match ? match[1] : "socnav-export.zip";
+    const url = URL.createObjectURL(blob);
+    const a = h("a", { href: url, download: name, hidden: true });
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 60_000);
+    const sha = res.headers.get("X-Export-Sha256") || "";
+    say(`Export downloaded: ${name} (${Math.round(blob.size / 1024)} KB, sha256 ${sha.slice(0, 12)}…). It is recorded in the audit log.`, "ok");
+  } catch (err) {
+    say(`Export failed: ${errorText(err)}`, "error");
+  } finally {
+    button.disabled = false;
+  }
+}
+
+function exportButton(studyId) {
+  const b = h("button", { type: "button", id: "export-btn" }, "Download export (zip)");
+  b.addEventListener("click", () => downloadExport(studyId, b));
+  return b;
+}
+
+// ---------------------------------------------------------------- login
+
+function loginView() {
+  nav.hidden = true;
+  const name = h("input", { id: "username", name: "username", autocomplete: "username", required: true });
+  const pass = h("input", {
+    id: "password",
+    name: "password",
+    type: "password",
+    autocomplete: "current-password",
+    required: true,
+  });
+  const err = h("p", { class: "error", role: "alert", id: "login-error" });
+  const form = h(
+    "form",
+    { class: "login", id: "login-form" },
+    h("label", { for: "username" }, "Username"),
+    name,
+    h("label", { for: "password" }, "Password"),
+    pass,
+    h("button", { type: "submit", class: "primary" }, "Log in"),
+    err,
+  );
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    err.textContent = "";
+    try {
+      const r = await api("POST", "/api/admin/login", { username: name.value, password: pass.value });
+      setCsrf(r.csrf_token);
+      setUser(r.username);
+      location.hash = "#/studies";
+      route();
+    } catch (ex) {
+      err.textContent = errorText(ex);
+      pass.select();
+    }
+  });
+  page("Experimenter login", form);
+  name.focus();
+}
+
+function setUser(name) {
+  user = name;
+  nav.hidden = false;
+  document.getElementById("who").textContent = name;
+}
+
+async function logout() {
+  try {
+    await api("POST", "/api/admin/logout");
+  } catch {
+    /* the session may already have ended */
+  }
+  user = null;
+  setCsrf(null);
+  location.hash = "#/login";
+  route();
+}
+
+// ---------------------------------------------------------------- studies
+
+async function studiesView() {
+  const studies = await api("GET", "/api/admin/studies");
+  const rows = studies.map((s) =>
+    h(
+      "tr",
+      {},
+      h("td", {}, h("a", { href: `#/study/${s.id}` }, s.name)),
+      h("td", {}, s.version),
+      h("td", {}, s.locked ? statusBadge("locked") : statusBadge("editable")),
+      h("td", {}, s.participants),
+      h("td", {}, when(s.created_at)),
+      h("td", {}, h("a", { href: `#/results/${s.id}` }, "Results")),
+    ),
+  );
+  const template = h(
+    "select",
+    { id: "template" },
+    studies.map((s) => h("option", { value: s.id }, `${s.name} (v${s.version})`)),
+  );
+  const name = h("input", { id: "new-name", required: true, maxlength: 128 });
+  const config = h("textarea", { id: "new-config", rows: 14, spellcheck: "false", class: "mono" });
+  const err = h("p", { class: "error", role: "alert" });
+  async function loadTemplate() {
+    if (!template.value) return;
+    const s = await api("GET", `/api/admin/studies/${template.value}`);
+    config.value = JSON.stringify(s.config, null, 2);
+  }
+  template.addEventListener("change", loadTemplate);
+  const form = h(
+    "form",
+    { class: "stack", id: "create-study" },
+    h("label", { for: "new-name" }, "Name of the new study"),
+    name,
+    h("label", { for: "template" }, "Template (its configuration is copied)"),
+    template,
+    h("label", { for: "new-config" }, "Configuration (JSON; edit before creating)"),
+    config,
+    h("button", { type: "submit", class: "primary" }, "Create study"),
+    err,
+  );
+  form.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    err.textContent = "";
+    let cfg;
+    try {
+      cfg = JSON.parse(config.value);
+    } catch (ex) {
+      err.textContent = `The configuration is not valid JSON: ${ex.message}`;
+      return;
+    }
+    try {
+      const s = await api("POST", "/api/admin/studies", { name: name.value, config: cfg });
+      say(`Created ${s.name} (version ${s.version}).`, "ok");
+      location.hash = `#/study/${s.id}`;
+    } catch (ex) {
+      err.textContent = errorText(ex);
+    }
+  });
+  page(
+    "Studies",
+    table("Every study version", ["Name", "Version", "Configuration", "Participants", "Created", ""], rows),
+    h("section", { "aria-labelledby": "create-h" }, h("h2", { id: "create-h" }, "Create a study"), form),
+  );
+  await loadTemplate();
+}
+
+// ---------------------------------------------------------------- one study
+
+async function studyView(id) {
+  const [study, people] = await Promise.all([
+    api("GET", `/api/admin/studies/${id}`),
+    api("GET", `/api/admin/studies/${id}/participants`),
+  ]);
+  const rows = people.map((p) =>
+    h(
+      "tr",
+      { "data-code": p.code },
+      h("td", {}, h("a", { href: `#/participant/${p.id}` }, p.code)),
+      h("td", {}, statusBadge(p.status)),
+      h("td", {}, p.williams_row),
+      h("td", { class: "order" }, p.block_order.join(" → ")),
+      h("td", {}, progressCell(p)),
+      h("td", {}, linkField(p)),
+      h("td", { class: "actions" }, participantActions(p, () => studyView(id))),
+    ),
+  );
+  const enrol = h("button", { type: "button", class: "primary", id: "enrol-btn" }, "Enrol a participant");
+  enrol.addEventListener("click", async () => {
+    enrol.disabled = true;
+    try {
+      const p = await api("POST", `/api/admin/studies/${id}/participants`);
+      say(`Enrolled ${p.code} (Williams row ${p.williams_row}). Send them the link.`, "ok");
+      await studyView(id);
+    } catch (ex) {
+      say(errorText(ex), "error");
+      enrol.disabled = false;
+    }
+  });
+  const config = h("textarea", { id: "study-config", rows: 18, spellcheck: "false", class: "mono" });
+  config.value = JSON.stringify(study.config, null, 2);
+  const cfgErr = h("p", { class: "error", role: "alert" });
+  const save = h("button", { type: "submit", class: "primary" }, study.locked ? "Save as a new version" : "Save");
+  const cfgForm = h(
+    "form",
+    { class: "stack", id: "config-form" },
+    h(
+      "p",
+      { class: "hint" },
+      study.locked
+        ? `Version ${study.version} is locked: a participant has started. Saving creates version ${study.version + 1}; existing participants keep their version.`
+        : "Editable until the first participant gives consent; afterwards a save creates a new version.",
+    ),
+    h("label", { for: "study-config" }, "Configuration (JSON)"),
+    config,
+    save,
+    cfgErr,
+  );
+  cfgForm.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    cfgErr.textContent = "";
+    let cfg;
+    try {
+      cfg = JSON.parse(config.value);
+    } catch (ex) {
+      cfgErr.textContent = `Not valid JSON: ${ex.message}`;
+      return;
+    }
+    try {
+      const s = await api("PUT", `/api/admin/studies/${id}`, { config: cfg });
+      if (s.id !== study.id) {
+        say(`Saved as version ${s.version} of ${s.name}.`, "ok");
+        location.hash = `#/study/${s.id}`;
+      } else {
+        say("Configuration saved.", "ok");
+        await studyView(id);
+      }
+    } catch (ex) {
+      cfgErr.textContent = errorText(ex);
+    }
+  });
+  page(
+    `${study.name} (version ${study.version})`,
+    h(
+      "div",
+      { class: "toolbar" },
+      enrol,
+      h("a", { href: `#/results/${id}`, class: "button" }, "Results"),
+      h("a", { href: "#/live", class: "button" }, "Live monitor"),
+      exportButton(id),
+    ),
+    table(
+      `Participants (${people.length})`,
+      ["Code", "Status", "Williams row", "Testing block order", "Progress", "Participant link", "Actions"],
+      rows,
+      { id: "participants" },
+    ),
+    h(
+      "details",
+      { class: "config" },
+      h("summary", {}, study.locked ? "Configuration (locked)" : "Configuration (editable)"),
+      cfgForm,
+    ),
+  );
+}
+
+function participantActions(p, refresh) {
+  const out = [h("a", { href: `#/participant/${p.id}`, class: "button small" }, "Trials & notes")];
+  if (p.status !== "withdrawn" && p.status !== "replaced") {
+    const b = h("button", { type: "button", class: "small danger" }, "Withdraw");
+    b.addEventListener("click", async () => {
+      const reason = await askReason(`Withdraw ${p.code}`, "Reason for the withdrawal");
+      if (!reason) return;
+      try {
+        await api("POST", `/api/admin/participants/${p.id}/withdraw`, { reason });
+        say(`${p.code} withdrawn.`, "ok");
+        await refresh();
+      } catch (ex) {
+        say(errorText(ex), "error");
+      }
+    });
+    out.push(b);
+  }
+  if (p.status === "withdrawn") {
+    const b = h("button", { type: "button", class: "small" }, "Enrol a replacement");
+    b.addEventListener("click", async () => {
+      try {
+        const n = await api("POST", `/api/admin/participants/${p.id}/replace`);
+        say(`${n.code} replaces ${p.code} (Williams row ${n.williams_row}).`, "ok");
+        await refresh();
+      } catch (ex) {
+        say(errorText(ex), "error");
+      }
+    });
+    out.push(b);
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------- one participant
+
+const METRIC_COLUMNS = [
+  ["trial_time_s", "time (s)", 1],
+  ["path_length_m", "path (m)", 1],
+  ["intimate_intrusions", "intimate", 0],
+  ["personal_intrusions", "personal", 0],
+  ["mean_disagreement", "disagr.", 2],
+];
+
+async function participantView(id) {
+  const d = await api("GET", `/api/admin/participants/${id}/drilldown`);
+  const p = d.participant;
+  const refresh = () => participantView(id);
+  const trialRows = d.trials.map((t) => {
+    const m = t.metrics || {};
+    const canInvalidate = t.status === "completed" || t.status === "running";
+    const inv = h("button", { type: "button", class: "small danger", "data-uid": t.uid }, "Invalidate");
+    inv.addEventListener("click", async () => {
+      const reason = await askReason(
+        `Invalidate ${t.phase} trial ${t.index + 1} (attempt ${t.attempt})`,
+        "Why does this trial not count?",
+      );
+      if (!reason) return;
+      try {
+        await api("POST", `/api/admin/trials/${t.uid}/invalidate`, { reason });
+        say(`Trial invalidated; the participant will repeat it.`, "ok");
+        await refresh();
+      } catch (ex) {
+        say(errorText(ex), "error");
+      }
+    });
+    return h(
+      "tr",
+      { "data-uid": t.uid, "data-status": t.status },
+      h("td", {}, t.phase),
+      h("td", {}, `${t.index + 1}/${t.total}`),
+      h("td", {}, t.block === null ? "–" : t.block + 1),
+      h("td", {}, t.condition),
+      h("td", {}, `${t.layout} · ${t.scenario}`),
+      h("td", {}, t.attempt),
+      h("td", {}, statusBadge(t.status), t.reason ? h("div", { class: "reason" }, t.reason) : null),
+      h("td", { class: "num" }, t.samples),
+      METRIC_COLUMNS.map(([key, , digits]) => h("td", { class: "num" }, key in m ? num(m[key], digits) : "–")),
+      h(
+        "td",
+        { class: "actions" },
+        t.samples ? h("a", { href: `#/replay/${t.uid}`, class: "button small" }, "Replay") : null,
+        canInvalidate ? inv : null,
+      ),
+    );
+  });
+  const answers = d.answers
+    .filter((a) => a.value !== null)
+    .map((a) =>
+      h("tr", {}, h("td", {}, a.block === null ? "–" : a.block + 1), h("td", {}, a.condition), h("td", {}, a.item_id), h("td", { class: "num" }, a.value)),
+    );
+  const rankings = Object.entries(d.rankings).map(([criterion, order]) =>
+    h("tr", {}, h("th", { scope: "row" }, criterion), h("td", {}, order.join(" > "))),
+  );
+  const noteText = h("textarea", { id: "note-text", rows: 4, maxlength: 20000, required: true });
+  const noteForm = h(
+    "form",
+    { class: "stack", id: "note-form" },
+    h("label", { for: "note-text" }, "New interview note"),
+    noteText,
+    h("button", { type: "submit", class: "primary" }, "Add note"),
+  );
+  noteForm.addEventListener("submit", async (e) => {
+    e.preventDefault();
+    if (!noteText.value.trim()) return;
+    try {
+      await api("POST", `/api/admin/participants/${id}/notes`, { text: noteText.value });
+      say("Note saved.", "ok");
+      await refresh();
+    } catch (ex) {
+      say(errorText(ex), "error");
+    }
+  });
+  page(
+    `Participant ${p.code}`,
+    h(
+      "dl",
+      { class: "facts" },
+      h("dt", {}, "Status"),
+      h("dd", {}, statusBadge(p.status)),
+      h("dt", {}, "Study"),
+      h("dd", {}, h("a", { href: `#/study/${p.study_id}` }, `study ${p.study_id}`)),
+      h("dt", {}, "Williams row"),
+      h("dd", {}, p.williams_row),
+      h("dt", {}, "Testing block order"),
+      h("dd", {}, p.block_order.join(" → ")),
+      h("dt", {}, "Progress"),
+      h("dd", {}, progressCell(p)),
+      h("dt", {}, "Participant link"),
+      h("dd", {}, linkField(p)),
+      p.replaces_id ? [h("dt", {}, "Replaces"), h("dd", {}, h("a", { href: `#/participant/${p.replaces_id}` }, `participant ${p.replaces_id}`))] : null,
+      h("dt", {}, "Skill confidence"),
+      h("dd", {}, d.skill_confidence ?? "–"),
+    ),
+    h("div", { class: "toolbar" }, participantActions(p, refresh).slice(1)),
+    table(
+      "Trials (every attempt)",
+      ["Phase", "Trial", "Block", "Condition", "Layout · scenario", "Attempt", "Status", "Samples", ...METRIC_COLUMNS.map((c) => c[1]), "Actions"],
+      trialRows,
+      { id: "trials" },
+    ),
+    h(
+      "div",
+      { class: "columns" },
+      table("Post-block answers (1–7)", ["Block", "Condition", "Item", "Answer"], answers),
+      table("Rankings (best first)", ["Criterion", "Order"], rankings),
+    ),
+    h(
+      "section",
+      { "aria-labelledby": "notes-h" },
+      h("h2", { id: "notes-h" }, "Interview notes"),
+      d.notes.length
+        ? h("ol", { class: "notes" }, d.notes.map((n) => h("li", {}, h("time", {}, when(n.created_at)), h("p", {}, n.text))))
+        : h("p", { class: "empty" }, "No notes yet."),
+      noteForm,
+    ),
+  );
+}
+
+// ---------------------------------------------------------------- live monitor
+
+async function liveView() {
+  const watching = new Map();
+  const list = h("div", { id: "live-sessions", "aria-live": "polite" });
+  const monitors = h("div", { id: "monitors" });
+  let stopped = false;
+
+  function watch(s) {
+    if (watching.has(s.participant_id)) return;
+    const mon = new LiveMonitor(s, { onClose: () => watching.delete(s.participant_id) });
+    watching.set(s.participant_id, mon);
+    monitors.prepend(mon.el);
+  }
+
+  async function refresh() {
+    let sessions;
+    try {
+      sessions = await api("GET", "/api/admin/live/sessions");
+    } catch (ex) {
+      list.replaceChildren(
+        h("p", { class: "error" }, ex.status === 404 ? "This server has no live monitor endpoint." : errorText(ex)),
+      );
+      return;
+    }
+    const rows = sessions.map((s) => {
+      const t = s.trial;
+      const tel = s.telemetry || {};
+      const b = h("button", { type: "button", class: "small primary", "data-watch": s.participant_id }, watching.has(s.participant_id) ? "Watching" : "Watch");
+      b.disabled = watching.has(s.participant_id);
+      b.addEventListener("click", () => {
+        watch(s);
+        b.textContent = "Watching";
+        b.disabled = true;
+      });
+      return h(
+        "tr",
+        { "data-participant": s.participant_id },
+        h("td", {}, s.participant_id ? h("a", { href: `#/participant/${s.participant_id}` }, s.participant_code) : "?"),
+        h("td", {}, statusBadge(s.status)),
+        h("td", {}, t ? `${t.phase} ${t.index + 1}/${t.total}` : "–"),
+        h("td", {}, t ? t.condition : "–"),
+        h("td", { class: "num" }, s.trial_clock_s === null || s.trial_clock_s === undefined ? "–" : `${num(s.trial_clock_s, 1)} s`),
+        h("td", {}, s.browser_connected ? "connected" : "not connected"),
+        h("td", {}, s.device_connected ? "connected" : "none"),
+        h("td", { class: "num" }, `${tel.intimate_intrusions ?? "–"} / ${tel.personal_intrusions ?? "–"}`),
+        h("td", { class: "num" }, num(tel.disagreement, 2)),
+        h("td", {}, b),
+      );
+    });
+    list.replaceChildren(
+      table(
+        `Active sessions (${sessions.length}), refreshed ${new Date().toLocaleTimeString()}`,
+        ["Participant", "Status", "Trial", "Condition", "Trial clock", "Browser", "Device", "Intrusions (int./pers.)", "Disagreement", ""],
+        rows,
+        { id: "sessions" },
+      ),
+    );
+  }
+
+  page("Live monitor", h("p", { class: "hint" }, "Every session with a connected participant. Watch one to see the participant's camera, the top-down view and the live measures."), list, monitors);
+  await refresh();
+  const timer = setInterval(() => !stopped && refresh(), 2000);
+  cleanup.push(() => {
+    stopped = true;
+    clearInterval(timer);
+    for (const mon of [...watching.values()]) mon.close();
+  });
+}
+
+// ---------------------------------------------------------------- results
+
+async function resultsView(id) {
+  const [study, res, people] = await Promise.all([
+    api("GET", `/api/admin/studies/${id}`),
+    api("GET", `/api/admin/studies/${id}/results`),
+    api("GET", `/api/admin/studies/${id}/participants`),
+  ]);
+  const drill = table(
+    "Per-participant drill-down",
+    ["Code", "Status", "Williams row", "Progress", ""],
+    people.map((p) =>
+      h(
+        "tr",
+        {},
+        h("td", {}, p.code),
+        h("td", {}, statusBadge(p.status)),
+        h("td", {}, p.williams_row),
+        h("td", {}, progressCell(p)),
+        h("td", {}, h("a", { href: `#/participant/${p.id}`, class: "button small" }, "Trials, answers, rankings")),
+      ),
+    ),
+    { id: "drilldown" },
+  );
+  const intro = h(
+    "p",
+    { class: "hint" },
+    "Computed from every version of this study, without withdrawn or replaced participants; objective measures are the per-participant means over the completed testing trials. Statistics as R's friedman.test and pairwise.wilcox.test (paired, Bonferroni).",
+  );
+  if (!res.available) {
+    page(`Results: ${study.name}`, h("p", { class: "empty", id: "no-results" }, `No results yet: ${res.message}.`), h("div", { class: "toolbar" }, exportButton(id)), drill);
+    return;
+  }
+  const t1 = h("div", { class: "fragment", id: "table1" });
+  t1.innerHTML = res.table1_html || "<p>No measures yet.</p>"; // server-escaped HTML
+  const t2 = h("div", { class: "fragment", id: "table2" });
+  t2.innerHTML = res.table2_html || "<p>No rankings yet.</p>";
+  const figure = h("figure", { class: "chart" });
+  if (res.criteria.length) {
+    const select = h(
+      "select",
+      { id: "criterion" },
+      res.criteria.map((c) => h("option", { value: c, selected: c === res.preference_criterion }, c.replaceAll("_", " "))),
+    );
+    const img = h("img", { id: "preference-figure", alt: "" });
+    const links = h("span", { class: "links" });
+    const show = () => {
+      const base = `/api/admin/studies/${id}/results/figure`;
+      const q = `?criterion=${encodeURIComponent(select.value)}`;
+      img.src = `${base}.svg${q}`;
+      img.alt = `Stacked bars: how many participants gave each rank to each condition for ${select.value.replaceAll("_", " ")}`;
+      links.replaceChildren(
+        h("a", { href: `${base}.svg${q}`, download: `${select.value}.svg` }, "SVG"),
+        " · ",
+        h("a", { href: `${base}.png${q}`, download: `${select.value}.png` }, "PNG"),
+      );
+    };
+    select.addEventListener("change", show);
+    show();
+    figure.append(
+      h("figcaption", {}, h("label", { for: "criterion" }, "Rank distribution of "), select, " ", links),
+      img,
+    );
+  }
+  const pm = res.summary.participant_measures || {};
+  const pmRows = Object.entries(pm).map(([k, m]) =>
+    h("tr", {}, h("th", { scope: "row" }, m.label || k), h("td", { class: "num" }, num(m.mean, 2)), h("td", { class: "num" }, num(m.sd, 2)), h("td", { class: "num" }, m.n)),
+  );
+  page(
+    `Results: ${study.name}`,
+    intro,
+    h("div", { class: "toolbar" }, exportButton(id)),
+    h("section", { "aria-labelledby": "t1-h" }, h("h2", { id: "t1-h" }, "Table I: objective and subjective measures"), t1),
+    h("section", { "aria-labelledby": "t2-h" }, h("h2", { id: "t2-h" }, "Table II: rankings (Borda count)"), t2),
+    h("section", { "aria-labelledby": "fig-h" }, h("h2", { id: "fig-h" }, "Preference figure"), figure),
+    pmRows.length ? table("Measured once per participant", ["Measure", "M", "SD", "n"], pmRows, { class: "data compact" }) : null,
+    drill,
+  );
+}
+
+// ---------------------------------------------------------------- replay
+
+async function replayView(uid) {
+  const data = await api("GET", `/api/admin/trials/${encodeURIComponent(uid)}/replay`);
+  const t = data.trial;
+  const layout = await api("GET", `/api/admin/layouts/${encodeURIComponent(t.layout)}`);
+  const m = t.metrics || {};
+  page(
+    `Replay: ${t.phase} trial ${t.index + 1}/${t.total}, ${t.condition}`,
+    h(
+      "p",
+      {},
+      h("a", { href: `#/participant/${t.participant_id}` }, "← back to the participant"),
+      ` · ${t.layout}, ${t.scenario}, attempt ${t.attempt}, `,
+      statusBadge(t.status),
+      ` · ${t.samples} samples recorded at 60 Hz, drawn at ${num(60 / data.stride, 0)} Hz`,
+      m.trial_time_s !== undefined ? ` · ${num(m.trial_time_s, 1)} s` : "",
+    ),
+    replayPlayer(layout, data),
+  );
+}
+
+// ---------------------------------------------------------------- audit log
+
+async function auditView() {
+  const body = h("tbody", {});
+  const status = h("p", { id: "chain" });
+  const more = h("button", { type: "button" }, "Load older entries");
+  let oldest = null;
+  async function load() {
+    const q = oldest ? `?limit=100&before_seq=${oldest}` : "?limit=100";
+    const r = await api("GET", `/api/admin/audit${q}`);
+    status.className = r.chain_ok ? "ok" : "error";
+    status.textContent = r.chain_ok
+      ? "The hash chain is intact: no entry was changed or removed."
+      : `The hash chain is broken at entry ${r.first_bad_seq}.`;
+    for (const e of r.entries) {
+      body.append(
+        h(
+          "tr",
+          { "data-action": e.action },
+          h("td", { class: "num" }, e.seq),
+          h("td", {}, when(e.at)),
+          h("td", {}, e.actor),
+          h("td", {}, e.action),
+          h("td", {}, e.target || "–"),
+          h("td", { class: "mono" }, Object.keys(e.detail || {}).length ? JSON.stringify(e.detail) : ""),
+        ),
+      );
+    }
+    if (r.entries.length) oldest = r.entries[r.entries.length - 1].seq;
+    more.hidden = r.entries.length < 100 || oldest <= 1;
+  }
+  more.addEventListener("click", load);
+  page(
+    "Audit log",
+    status,
+    h(
+      "table",
+      { class: "data", id: "audit" },
+      h("caption", {}, "Newest first"),
+      h("thead", {}, h("tr", {}, ["Seq", "Time", "Actor", "Action", "Target", "Detail"].map((c) => h("th", { scope: "col" }, c)))),
+      body,
+    ),
+    more,
+  );
+  await load();
+}
+
+// ---------------------------------------------------------------- router
+
+const ROUTES = [
+  [/^#\/studies$/, () => studiesView()],
+  [/^#\/study\/(\d+)$/, (m) => studyView(m[1])],
+  [/^#\/participant\/(\d+)$/, (m) => participantView(m[1])],
+  [/^#\/live$/, () => liveView()],
+  [/^#\/results\/(\d+)$/, (m) => resultsView(m[1])],
+  [/^#\/replay\/([\w-]+)$/, (m) => replayView(m[1])],
+  [/^#\/audit$/, () => auditView()],
+];
+
+async function route() {
+  for (const f of cleanup) f();
+  cleanup = [];
+  const hash = location.hash || "#/studies";
+  if (!user || hash === "#/login") {
+    if (user && hash === "#/login") {
+      location.hash = "#/studies";
+      return;
+    }
+    loginView();
+    return;
+  }
+  for (const a of nav.querySelectorAll("a[data-section]")) {
+    const current = hash.startsWith(a.getAttribute("href"));
+    if (current) a.setAttribute("aria-current", "page");
+    else a.removeAttribute("aria-current");
+  }
+  const hit = ROUTES.find(([re]) => re.test(hash));
+  if (!hit) {
+    location.hash = "#/studies";
+    return;
+  }
+  try {
+    await hit[1](hash.match(hit[0]));
+  } catch (err) {
+    if (err instanceof ApiError && err.status === 401) {
+      user = null;
+      say("Your session ended; please log in again.", "error");
+      loginView();
+      return;
+    }
+    page("Something went wrong", h("p", { class: "error", role: "alert" }, errorText(err)));
+  }
+}
+
+async function boot() {
+  document.getElementById("logout").addEventListener("click", logout);
+  window.addEventListener("hashchange", () => {
+    say("");
+    route();
+  });
+  try {
+    const me = await api("GET", "/api/admin/me");
+    setCsrf(me.csrf_token);
+    setUser(me.username);
+  } catch {
+    user = null;
+  }
+  await route();
+}
+
+boot();

@@ -1,0 +1,192 @@
+// Watching one live session: WS /ws/admin/monitor/{participant_id} sends telemetry and trial
+// messages (JSON) and binary frames (28-byte header "<4sIddi": magic, seq, sim time s, server
+// send time s, last command seq; then a JPEG). Magic "SNF1" is the participant's camera view,
+// "SNM1" the top-down map. Every drawn frame is acknowledged ({"type": "ack", view, seq}); the
+// server keeps at most 2 frames in flight per view, so a slow dashboard never falls behind.
+
+import { h, num } from "./api.js";
+
+const HEADER_BYTES = 28;
+const VIEWS = { SNF1: "camera", SNM1: "map" };
+
+function readHeader(buf) {
+  const dv = new DataView(buf);
+  const magic = String.fromCharCode(dv.getUint8(0), dv.getUint8(1), dv.getUint8(2), dv.getUint8(3));
+  return {
+    magic,
+    seq: dv.getUint32(4, true),
+    simS: dv.getFloat64(8, true),
+    sentS: dv.getFloat64(16, true),
+    cmdSeq: dv.getInt32(24, true),
+  };
+}
+
+/** One monitor panel: camera and map canvases, the telemetry readout, connection state. */
+export class LiveMonitor {
+  constructor(session, { onClose } = {}) {
+    this.participantId = session.participant_id;
+    this.code = session.participant_code || `#${session.participant_id}`;
+    this.frames = { camera: 0, map: 0 };
+    this.closed = false;
+    this.onClose = onClose;
+    this.canvases = {
+      camera: h("canvas", {
+        width: 960,
+        height: 540,
+        class: "monitor-camera",
+        role: "img",
+        "aria-label": `${this.code}: the participant's camera view`,
+      }),
+      map: h("canvas", {
+        width: 480,
+        height: 300,
+        class: "monitor-map",
+        role: "img",
+        "aria-label": `${this.code}: top-down map view`,
+      }),
+    };
+    this.fields = {};
+    const field = (key, label) => {
+      this.fields[key] = h("dd", { "data-field": key }, "–");
+      return [h("dt", {}, label), this.fields[key]];
+    };
+    this.state = h("span", { class: "conn wait", "data-field": "socket" }, "connecting");
+    this.frameCount = h("span", { class: "frames", "data-field": "frames" }, "0 frames");
+    this.el = h(
+      "section",
+      {
+        class: "monitor",
+        "aria-label": `Live monitor of ${this.code}`,
+        "data-participant": this.participantId,
+      },
+      h(
+        "header",
+        {},
+        h("h3", {}, `Watching ${this.code}`),
+        this.state,
+        this.frameCount,
+        h("button", { type: "button", onclick: () => this.close() }, "Stop watching"),
+      ),
+      h(
+        "div",
+        { class: "monitor-views" },
+        h("figure", {}, this.canvases.camera, h("figcaption", {}, "Participant's camera")),
+        h("figure", {}, this.canvases.map, h("figcaption", {}, "Top-down view")),
+      ),
+      h(
+        "dl",
+        { class: "telemetry" },
+        field("trial", "Trial"),
+        field("condition", "Condition"),
+        field("status", "Status"),
+        field("clock", "Trial clock"),
+        field("speed", "Speed"),
+        field("intrusions", "Intrusions (intimate / personal)"),
+        field("clearance", "Nearest clearance"),
+        field("disagreement", "Disagreement"),
+        field("assist", "Assistant"),
+        field("connection", "Browser / device"),
+      ),
+    );
+    this.connect();
+  }
+
+  connect() {
+    const proto = location.protocol === "https:" ? "wss" : "ws";
+    const ws = new WebSocket(`${proto}://${location.host}/ws/admin/monitor/${this.participantId}`);
+    ws.binaryType = "arraybuffer";
+    this.ws = ws;
+    ws.onopen = () => this.setState("ok", "connected");
+    ws.onmessage = (ev) => {
+      if (typeof ev.data === "string") this.onMessage(JSON.parse(ev.data));
+      else this.onFrame(ev.data);
+    };
+    ws.onclose = (ev) => {
+      if (this.closed) return;
+      if (ev.code === 4401) this.setState("bad", "login required: reload and log in");
+      else if (ev.code === 4404) this.setState("bad", "unknown participant");
+      else {
+        this.setState("bad", "disconnected, retrying…");
+        setTimeout(() => !this.closed && this.connect(), 2000);
+      }
+    };
+  }
+
+  setState(cls, text) {
+    this.state.className = `conn ${cls}`;
+    this.state.textContent = text;
+  }
+
+  onMessage(msg) {
+    if (msg.type === "telemetry") this.showTelemetry(msg);
+    else if (msg.type === "trial") this.showTrial(msg);
+  }
+
+  showTrial(t) {
+    if (t.phase) {
+      const block = t.block === null || t.block === undefined ? "" : `, block ${t.block + 1}`;
+      this.fields.trial.textContent =
+        `${t.phase} ${Number(t.index) + 1}/${t.total}${block} · ${t.layout || ""} ${t.scenario || ""}`;
+    }
+    if (t.condition) this.fields.condition.textContent = t.condition;
+    if (t.status) this.fields.status.textContent = t.status;
+  }
+
+  showTelemetry(m) {
+    const f = this.fields;
+    if (m.status) f.status.textContent = m.status;
+    if ("trial_clock_s" in m) f.clock.textContent = `${num(m.trial_clock_s, 1)} s`;
+    if ("v_mps" in m) f.speed.textContent = `${num(m.v_mps, 2)} m/s`;
+    if ("intimate_intrusions" in m || "personal_intrusions" in m) {
+      f.intrusions.textContent = `${m.intimate_intrusions ?? "–"} / ${m.personal_intrusions ?? "–"}`;
+    }
+    if ("nearest_clearance_m" in m) {
+      const c = m.nearest_clearance_m;
+      f.clearance.textContent = c === null || c === undefined ? "no one near" : `${num(c, 2)} m`;
+    }
+    if ("disagreement" in m) f.disagreement.textContent = num(m.disagreement, 2);
+    if ("tier" in m || "guidance_visible" in m) {
+      f.assist.textContent =
+        `${m.tier ?? "–"}; guidance ${m.guidance_visible ? "shown" : "hidden"}`;
+    }
+    if ("browser_connected" in m || "device_connected" in m) {
+      const yes = (v) => (v ? "connected" : "not connected");
+      f.connection.textContent = `${yes(m.browser_connected)} / ${yes(m.device_connected)}`;
+    }
+  }
+
+  async onFrame(buf) {
+    if (buf.byteLength <= HEADER_BYTES) return;
+    const head = readHeader(buf);
+    const view = VIEWS[head.magic];
+    if (!view) return;
+    try {
+      const bitmap = await createImageBitmap(
+        new Blob([new Uint8Array(buf, HEADER_BYTES)], { type: "image/jpeg" }),
+      );
+      const canvas = this.canvases[view];
+      if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) {
+        canvas.width = bitmap.width;
+        canvas.height = bitmap.height;
+      }
+      canvas.getContext("2d").drawImage(bitmap, 0, 0);
+      bitmap.close();
+      this.frames[view] += 1;
+      this.frameCount.textContent =
+        `${this.frames.camera} camera / ${this.frames.map} map frames`;
+      this.frameCount.dataset.camera = this.frames.camera;
+      this.frameCount.dataset.map = this.frames.map;
+    } finally {
+      if (this.ws.readyState === WebSocket.OPEN) {
+        this.ws.send(JSON.stringify({ type: "ack", view, seq: head.seq }));
+      }
+    }
+  }
+
+  close() {
+    this.closed = true;
+    if (this.ws) this.ws.close();
+    this.el.remove();
+    if (this.onClose) this.onClose(this);
+  }
+}

@@ -1,0 +1,236 @@
+// Top-down drawing of a hall layout (walls, tables, start, goal) and a recorded trial's
+// samples (robot pose and path, pedestrians), with a keyboard-operable replay player.
+
+import { h, num } from "./api.js";
+
+const ROBOT_RADIUS_M = 0.3;
+const PED_RADIUS_M = 0.3;
+
+/** Maps layout metres (x right, y up) to canvas pixels with a margin. */
+export class TopDown {
+  constructor(canvas, layout) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.layout = layout;
+    const [w, hgt] = layout.size_m;
+    this.margin = 12;
+    this.scale = Math.min(
+      (canvas.width - 2 * this.margin) / w,
+      (canvas.height - 2 * this.margin) / hgt,
+    );
+    this.heightM = hgt;
+  }
+  px(x, y) {
+    return [this.margin + x * this.scale, this.margin + (this.heightM - y) * this.scale];
+  }
+  polygon(points, fill, stroke) {
+    const c = this.ctx;
+    c.beginPath();
+    points.forEach(([x, y], i) => {
+      const [px, py] = this.px(x, y);
+      if (i === 0) c.moveTo(px, py);
+      else c.lineTo(px, py);
+    });
+    c.closePath();
+    c.fillStyle = fill;
+    c.fill();
+    if (stroke) {
+      c.strokeStyle = stroke;
+      c.stroke();
+    }
+  }
+  disc(x, y, r, fill, stroke) {
+    const c = this.ctx;
+    const [px, py] = this.px(x, y);
+    c.beginPath();
+    c.arc(px, py, Math.max(2, r * this.scale), 0, 2 * Math.PI);
+    c.fillStyle = fill;
+    c.fill();
+    if (stroke) {
+      c.lineWidth = 1.5;
+      c.strokeStyle = stroke;
+      c.stroke();
+    }
+  }
+  /** The static hall: floor, walls, tables, the start pose and the goal radius. */
+  drawLayout() {
+    const c = this.ctx;
+    const L = this.layout;
+    c.fillStyle = "#ffffff";
+    c.fillRect(0, 0, this.canvas.width, this.canvas.height);
+    this.polygon(
+      [
+        [0, 0],
+        [L.size_m[0], 0],
+        [L.size_m[0], L.size_m[1]],
+        [0, L.size_m[1]],
+      ],
+      "#f4f1ea",
+    );
+    for (const wall of L.walls) this.polygon(wall.polygon, "#4a4f57");
+    for (const table of L.tables || []) this.polygon(table.polygon, "#b98b56", "#7a5a33");
+    this.disc(L.goal.x_m, L.goal.y_m, L.goal_radius_m, "rgba(40,160,70,.25)", "#1f7a3a");
+    this.disc(L.start.x_m, L.start.y_m, 0.15, "#8a8f98");
+  }
+  /** The robot: a disc with a heading tick. */
+  drawRobot(x, y, theta, colour = "#1b5fbf") {
+    this.disc(x, y, ROBOT_RADIUS_M, colour, "#0b2f66");
+    const c = this.ctx;
+    const [ax, ay] = this.px(x, y);
+    const [bx, by] = this.px(
+      x + ROBOT_RADIUS_M * 1.6 * Math.cos(theta),
+      y + ROBOT_RADIUS_M * 1.6 * Math.sin(theta),
+    );
+    c.beginPath();
+    c.moveTo(ax, ay);
+    c.lineTo(bx, by);
+    c.lineWidth = 3;
+    c.strokeStyle = "#0b2f66";
+    c.stroke();
+  }
+  drawPeds(flat) {
+    for (let i = 0; i + 1 < flat.length; i += 2) {
+      this.disc(flat[i], flat[i + 1], PED_RADIUS_M, "#e0672b", "#8c3610");
+    }
+  }
+  drawPath(xs, ys, upto) {
+    const c = this.ctx;
+    c.beginPath();
+    for (let i = 0; i <= upto && i < xs.length; i++) {
+      const [px, py] = this.px(xs[i], ys[i]);
+      if (i === 0) c.moveTo(px, py);
+      else c.lineTo(px, py);
+    }
+    c.lineWidth = 2;
+    c.strokeStyle = "rgba(27,95,191,.7)";
+    c.stroke();
+  }
+}
+
+/** A replay player: canvas, play/pause, time slider, speed, readout and the event list. */
+export function replayPlayer(layout, data) {
+  const s = data.samples;
+  const n = s.t_s.length;
+  const canvas = h("canvas", {
+    width: 960,
+    height: Math.round((936 * layout.size_m[1]) / layout.size_m[0]) + 24,
+    class: "topdown",
+    role: "img",
+    "aria-label": `Top-down replay of trial ${data.trial.uid} in ${layout.name}`,
+  });
+  const view = new TopDown(canvas, layout);
+  const slider = h("input", {
+    type: "range",
+    min: 0,
+    max: Math.max(0, n - 1),
+    value: 0,
+    step: 1,
+    id: "replay-slider",
+    "aria-label": "Replay time",
+  });
+  const play = h("button", { type: "button", id: "replay-play", class: "primary" }, "Play");
+  const speed = h(
+    "select",
+    { id: "replay-speed" },
+    [0.5, 1, 2, 4].map((v) => h("option", { value: v, selected: v === 1 }, `${v}×`)),
+  );
+  const readout = h("output", { id: "replay-readout", "aria-live": "off" });
+  let index = 0;
+  let playing = false;
+  let lastFrame = null;
+  let clock = 0;
+
+  function draw() {
+    view.drawLayout();
+    if (n === 0) {
+      readout.textContent = "This trial has no recorded samples.";
+      return;
+    }
+    view.drawPath(s.x_m, s.y_m, index);
+    view.drawPeds(s.peds[index] || []);
+    view.drawRobot(s.x_m[index], s.y_m[index], s.theta_rad[index]);
+    slider.value = index;
+    const clearance = s.nearest_clearance_m[index];
+    readout.textContent =
+      `t = ${num(s.t_s[index], 2)} s · tick ${s.tick[index]} · speed ${num(s.v_mps[index], 2)} m/s` +
+      ` · nearest clearance ${clearance === null ? "none" : `${num(clearance, 2)} m`}` +
+      ` · tier ${s.tier[index]} · guidance ${s.guidance_visible[index] ? "shown" : "hidden"}`;
+  }
+  function step(ts) {
+    if (!playing) return;
+    if (lastFrame !== null) clock += ((ts - lastFrame) / 1000) * Number(speed.value);
+    lastFrame = ts;
+    const t0 = s.t_s[0];
+    while (index < n - 1 && s.t_s[index + 1] - t0 <= clock) index++;
+    draw();
+    if (index >= n - 1) {
+      setPlaying(false);
+      return;
+    }
+    requestAnimationFrame(step);
+  }
+  function setPlaying(on) {
+    playing = on && n > 1;
+    play.textContent = playing ? "Pause" : "Play";
+    play.setAttribute("aria-pressed", String(playing));
+    if (playing) {
+      if (index >= n - 1) index = 0;
+      clock = s.t_s[index] - s.t_s[0];
+      lastFrame = null;
+      requestAnimationFrame(step);
+    }
+  }
+  play.addEventListener("click", () => setPlaying(!playing));
+  slider.addEventListener("input", () => {
+    index = Number(slider.value);
+    clock = n ? s.t_s[index] - s.t_s[0] : 0;
+    draw();
+  });
+  draw();
+  const events = h(
+    "table",
+    { class: "data compact" },
+    h("caption", {}, "Events"),
+    h("thead", {}, h("tr", {}, h("th", {}, "t (s)"), h("th", {}, "kind"), h("th", {}, "detail"))),
+    h(
+      "tbody",
+      {},
+      data.events.length
+        ? data.events.map((e) =>
+            h(
+              "tr",
+              {},
+              h("td", {}, num(e.t_s, 2)),
+              h("td", {}, e.kind),
+              h("td", { class: "mono" }, JSON.stringify(e.detail)),
+            ),
+          )
+        : h("tr", {}, h("td", { colspan: 3 }, "No events recorded.")),
+    ),
+  );
+  const legend = h(
+    "p",
+    { class: "legend" },
+    h("span", { class: "key robot" }), " robot and its path  ",
+    h("span", { class: "key ped" }), " pedestrians  ",
+    h("span", { class: "key table" }), " tables  ",
+    h("span", { class: "key goal" }), " goal",
+  );
+  return h(
+    "div",
+    { class: "replay" },
+    canvas,
+    legend,
+    h(
+      "div",
+      { class: "replay-controls" },
+      play,
+      h("label", { for: "replay-slider" }, "Time"),
+      slider,
+      h("label", { for: "replay-speed" }, "Speed"),
+      speed,
+    ),
+    readout,
+    events,
+  );
+}
