@@ -35,6 +35,7 @@ from server.db.models import (
     SkillConfidence,
     Study,
     Trial,
+    iso_utc,
 )
 from server.study import audit, service
 from server.study.config import StudyConfig
@@ -113,7 +114,7 @@ def study_json(db: Session, s: Study, with_config: bool = False) -> dict[str, An
         "name": s.name,
         "version": s.version,
         "locked": s.locked_at is not None,
-        "created_at": s.created_at.isoformat(),
+        "created_at": iso_utc(s.created_at),
         "participants": n,
     }
     if with_config:
@@ -141,8 +142,8 @@ def participant_json(db: Session, request: Request, p: Participant) -> dict[str,
             "current_step": st.step.id if st.step else None,
             "on_break": st.on_break is not None,
         },
-        "consented_at": p.consented_at.isoformat() if p.consented_at else None,
-        "completed_at": p.completed_at.isoformat() if p.completed_at else None,
+        "consented_at": iso_utc(p.consented_at),
+        "completed_at": iso_utc(p.completed_at),
     }
 
 
@@ -163,8 +164,8 @@ def trial_json(db: Session, t: Trial) -> dict[str, Any]:
         "status": t.status,
         "reason": t.status_reason,
         "attempt": t.attempt,
-        "started_at": t.started_at.isoformat() if t.started_at else None,
-        "ended_at": t.ended_at.isoformat() if t.ended_at else None,
+        "started_at": iso_utc(t.started_at),
+        "ended_at": iso_utc(t.ended_at),
         "metrics": t.metrics,
         "samples": n_samples,
         "events": n_events,
@@ -518,7 +519,7 @@ def add_note(
     db.flush()
     audit.append(db, _actor(user), "note_add", f"participant:{p.id}", {"note_id": n.id})
     db.commit()
-    return {"id": n.id, "text": n.text, "created_at": n.created_at.isoformat()}
+    return {"id": n.id, "text": n.text, "created_at": iso_utc(n.created_at)}
 
 
 @router.get("/participants/{participant_id}/notes", dependencies=authed)
@@ -534,7 +535,7 @@ def list_notes(participant_id: int, db: Session = Depends(get_db)):
             "id": n.id,
             "text": n.text,
             "author_id": n.author_id,
-            "created_at": n.created_at.isoformat(),
+            "created_at": iso_utc(n.created_at),
         }
         for n in notes
     ]
@@ -556,7 +557,7 @@ def list_audit(
         "entries": [
             {
                 "seq": e.seq,
-                "at": e.at.isoformat(),
+                "at": iso_utc(e.at),
                 "actor": e.actor,
                 "action": e.action,
                 "target": e.target,

@@ -18,7 +18,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.api.deps import get_db, limit_body, participant_by_token
-from server.db.models import Participant
+from server.db.models import Participant, iso_utc
 from server.study import service
 from server.study.config import LikertItem
 from server.study.protocol import (
@@ -105,7 +105,7 @@ def step_view(st: service.ParticipantState) -> dict[str, Any]:
                 "id": "break",
                 "kind": "break",
                 "next": view,
-                "since": st.on_break.started_at.isoformat(),
+                "since": iso_utc(st.on_break.started_at),
             }
         view["can_break"] = t is not None and t.status == "pending"
         return view

@@ -297,3 +297,11 @@ class AuditLog(Base):
 
 
 Index("ix_trial_status", Trial.status)
+
+
+def iso_utc(at: datetime | None) -> str | None:
+    """A stored time as ISO 8601 UTC ("...Z"); SQLite returns naive UTC, PostgreSQL aware."""
+    if at is None:
+        return None
+    at = at.replace(tzinfo=UTC) if at.tzinfo is None else at.astimezone(UTC)
+    return at.isoformat(timespec="milliseconds").replace("+00:00", "Z")
