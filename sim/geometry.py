@@ -8,7 +8,8 @@ Lookups are vectorised and bilinear:
     d_m = sdf.distance_m(points_xy)            # (K, 2) -> (K,)
     d_m, grad = sdf.distance_and_gradient(points_xy)   # grad: unit-ish (K, 2), away from obstacles
 
-The grid is exact at its nodes (point-segment distances); between nodes the bilinear error at
+The grid is exact at its nodes within EXACT_WITHIN_M of an obstacle (point-segment distances;
+a distance transform farther away); between nodes the bilinear error at
 the 5 cm default resolution is within about 1 cm near obstacles (overestimates stay below
 1.5 mm farther than 0.2 m from a corner) and up to 2.5 cm on ridges midway between obstacles.
 Points outside the grid are clamped to its border.
@@ -155,21 +156,48 @@ class DistanceField:
         return float(self.distance_m(a + t * (b - a)).min())
 
 
+EXACT_WITHIN_M = 1.5
+"""Grid nodes closer than this to an obstacle get exact distances; farther ones a distance
+transform (error about one cell), which is plenty where nothing is near."""
+
+
 def build_distance_field(layout: Layout, cell_m: float = CELL_M) -> DistanceField:
-    """Compute the signed distance grid of `layout` (exact at the grid nodes)."""
+    """Compute the signed distance grid of `layout`."""
+    import cv2
+
     xs_all = [v[0] for o in layout.obstacles for v in o.polygon] + [0.0, layout.size_m[0]]
     ys_all = [v[1] for o in layout.obstacles for v in o.polygon] + [0.0, layout.size_m[1]]
     x0, x1 = min(xs_all) - MARGIN_M, max(xs_all) + MARGIN_M
     y0, y1 = min(ys_all) - MARGIN_M, max(ys_all) + MARGIN_M
     nx = int(np.ceil((x1 - x0) / cell_m)) + 1
     ny = int(np.ceil((y1 - y0) / cell_m)) + 1
-    gx, gy = np.meshgrid(x0 + cell_m * np.arange(nx), y0 + cell_m * np.arange(ny))
-    pts = np.column_stack([gx.ravel(), gy.ravel()])
-    values = np.empty(pts.shape[0])
-    chunk = 20000  # bound the (K, M) temporaries
-    for s in range(0, pts.shape[0], chunk):
-        values[s : s + chunk] = union_signed_distance(pts[s : s + chunk], layout.obstacles)
-    values = np.minimum(values, 1e3).reshape(ny, nx)
+    # far field: a distance transform of the rasterised obstacles
+    mask = np.zeros((ny, nx), dtype=np.uint8)
+    for o in layout.obstacles:
+        v = (o.vertices() - (x0, y0)) / cell_m
+        cv2.fillPoly(mask, [np.round(v * 256).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=8)
+    far = cv2.distanceTransform((mask == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    values = far.astype(np.float64) * cell_m
+    # near field: exact point-polygon distances in a window around each obstacle
+    nearest = np.full((ny, nx), np.inf)
+    deepest = np.zeros((ny, nx))
+    r = EXACT_WITHIN_M
+    for o in layout.obstacles:
+        v = o.vertices()
+        ix0 = max(int(np.floor((v[:, 0].min() - r - x0) / cell_m)), 0)
+        ix1 = min(int(np.ceil((v[:, 0].max() + r - x0) / cell_m)) + 1, nx)
+        iy0 = max(int(np.floor((v[:, 1].min() - r - y0) / cell_m)), 0)
+        iy1 = min(int(np.ceil((v[:, 1].max() + r - y0) / cell_m)) + 1, ny)
+        gx, gy = np.meshgrid(x0 + cell_m * np.arange(ix0, ix1), y0 + cell_m * np.arange(iy0, iy1))
+        d = polygon_signed_distance(np.column_stack([gx.ravel(), gy.ravel()]), v)
+        d = d.reshape(gx.shape)
+        win = (slice(iy0, iy1), slice(ix0, ix1))
+        nearest[win] = np.minimum(nearest[win], np.where(d >= 0, d, np.inf))
+        deepest[win] = np.minimum(deepest[win], np.where(d < 0, d, 0.0))
+    inside = deepest < 0
+    exact = np.where(inside, deepest, nearest)
+    use_exact = inside | (nearest < r)
+    values = np.where(use_exact, exact, np.maximum(values, r))
     grad_y, grad_x = np.gradient(values, cell_m)
     for arr in (values, grad_x, grad_y):
         arr.flags.writeable = False
