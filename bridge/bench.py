@@ -252,14 +252,16 @@ def _bench_socnav(duration_s: float, result: dict) -> SimDevice:
                 runner.stop()
 
         async def scenario() -> None:
-            for n in range(1, 7):
+            for n in range(1, 9):
                 token = ex.enrol()
-                await asyncio.to_thread(walk_to_first_hall_trial, srv.base_url, token)
+                trial = await asyncio.to_thread(walk_to_first_hall_trial, srv.base_url, token)
+                if trial.get("condition") not in (None, "H", "HV-T", "HV-B"):
+                    continue  # a condition without force
                 if await attempt(token):
                     result["participants_tried"] = n
                     return
                 dev.open()  # the next attempt reuses the device
-            raise RuntimeError("no haptic condition among the first trials of 6 participants")
+            raise RuntimeError("no haptic condition among the first trials of 8 participants")
 
         asyncio.run(scenario())
     finally:
