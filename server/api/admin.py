@@ -6,6 +6,8 @@ Every route but login needs the session cookie; every state-changing one also th
 
 from __future__ import annotations
 
+import secrets
+from functools import lru_cache
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
@@ -20,6 +22,7 @@ from server.auth import (
     SESSION_COOKIE,
     SESSION_TTL_S,
     csrf_token,
+    hash_password,
     make_session_cookie,
     verify_password,
 )
@@ -175,10 +178,17 @@ def trial_json(db: Session, t: Trial) -> dict[str, Any]:
 # ---------------------------------------------------------------- session
 
 
+@lru_cache(maxsize=1)
+def _dummy_hash() -> str:
+    return hash_password(secrets.token_urlsafe(16))
+
+
 @router.post("/login")
 def login(body: LoginIn, request: Request, response: Response, db: Session = Depends(get_db)):
     user = db.scalar(select(ExperimenterUser).where(ExperimenterUser.username == body.username))
-    if user is None or not user.is_active or not verify_password(user.password_hash, body.password):
+    # an unknown name costs the same argon2 verification, so timing does not reveal accounts
+    ok = verify_password(user.password_hash if user else _dummy_hash(), body.password)
+    if user is None or not user.is_active or not ok:
         audit.append(db, f"login:{body.username[:40]}", "login_failed")
         db.commit()
         raise HTTPException(
