@@ -48,6 +48,8 @@ def test_wrong_password_refused_and_audited(client, admin):
     r = client.post("/api/admin/login", json={"username": admin.username, "password": "nope-nope"})
     assert r.status_code == 401
     assert r.json()["detail"][0]["loc"] == ["body", "password"]
+    r2 = client.post("/api/admin/login", json={"username": "no-such-user", "password": "x" * 9})
+    assert r2.status_code == 401 and r2.json() == r.json()  # no hint which part was wrong
     entries = admin.get("/api/admin/audit").json()["entries"]
     assert any(e["action"] == "login_failed" for e in entries)
 
