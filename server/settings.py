@@ -30,6 +30,9 @@ class Settings(BaseSettings):
     jpeg_quality: int = Field(default=80, ge=10, le=100)
     secret_key: str = Field(default="dev-insecure-change-me", min_length=8)
     frame_workers: int = Field(default=2, ge=1, le=32, description="threads encoding frames")
+    time_scale: float = Field(
+        default=1.0, ge=0.1, le=20.0, description="sim seconds per wall second (pilots only)"
+    )
     live_shards: int = Field(default=2, ge=1, le=64, description="worker processes for sessions")
     reconnect_grace_s: float = Field(default=20.0, ge=0, description="pause before interrupting")
     public_url: str | None = Field(default=None, description="base URL printed in links")

@@ -58,3 +58,12 @@ def test_malformed_and_oversized():
     with pytest.raises(MessageError, match="larger"):
         parse_client_message(big)
     assert not math.isnan(parse_client_message('{"type": "ping", "t": 2}').t)
+
+
+def test_docs_carry_the_current_client_schema():
+    from pathlib import Path
+
+    from server.live.protocol import client_json_schema
+
+    docs = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    assert json.dumps(client_json_schema(), indent=2) in docs

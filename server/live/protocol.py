@@ -124,3 +124,8 @@ def parse_client_message(raw: str) -> CommandMsg | AckMsg | PingMsg | ControlMsg
         if kind == "json_invalid":
             raise MessageError("", "not valid JSON") from None
         raise MessageError(".".join(loc), str(err.get("msg", "invalid"))) from None
+
+
+def client_json_schema() -> dict:
+    """JSON schema of the client -> server messages (for docs/protocol.md)."""
+    return _ADAPTER.json_schema()

@@ -163,6 +163,7 @@ class LiveRuntime:
             "jpeg_quality": s.jpeg_quality,
             "database_url": s.database_url,
             "frame_workers": s.frame_workers,
+            "time_scale": s.time_scale,
         }
         for i in range(s.live_shards):
             shard = ShardHandle(i, config)

@@ -77,7 +77,10 @@ class Shard:
 
     def __init__(self, conn: Connection, config: dict[str, Any]) -> None:
         self.conn = conn
-        self.tick_hz = float(config["tick_hz"])
+        # With time_scale > 1 (simulated pilots) ticks run faster than real time; frames and
+        # the map view keep their wall-clock rates.
+        scale = float(config.get("time_scale", 1.0))
+        self.tick_hz = float(config["tick_hz"]) * scale
         self.frame_every = max(1, round(self.tick_hz / float(config["frame_fps"])))
         self.map_every = max(1, round(self.tick_hz / MAP_FPS))
         self._map_tick = False
