@@ -73,3 +73,22 @@ def test_bench_db_writes_every_tick_once():
     out = json.loads(r.stdout)
     assert out["rows"] == out["rows_expected"] == 120
     assert out["batch_ms_median"] > 0
+
+
+def test_study_validate_and_demo_config(tmp_path):
+    run = CliRunner().invoke
+    r = run(app, ["study", "demo-config"])
+    assert r.exit_code == 0
+    cfg = json.loads(r.stdout)
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(cfg))
+    r = run(app, ["study", "validate", str(good)])
+    assert r.exit_code == 0 and json.loads(r.stdout)["trials"] == 31
+    cfg["haptic_gain_kp_n"] = 0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(cfg))
+    r = run(app, ["study", "validate", str(bad)])
+    assert r.exit_code == 1
+    assert json.loads(r.stdout)["errors"][0]["loc"] == ["haptic_gain_kp_n"]
+    r = run(app, ["study", "validate", str(tmp_path / "missing.json")])
+    assert r.exit_code == 1

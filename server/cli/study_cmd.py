@@ -199,3 +199,49 @@ def bench_db(
         print_json(out)
     else:
         typer.echo(" ".join(f"{k}={v}" for k, v in out.items()))
+
+
+study_app = typer.Typer(help="Study configurations.", no_args_is_help=True, add_completion=False)
+app.add_typer(study_app, name="study")
+
+
+@study_app.command("validate")
+def study_validate(
+    path: str = typer.Argument(..., help="A study configuration JSON file."),
+) -> None:
+    """Validate a study configuration; print its plan's size, or each error with its field."""
+    import json
+    from pathlib import Path
+
+    from pydantic import ValidationError
+
+    from server.study.config import StudyConfig
+    from server.study.protocol import TrialSlot, plan
+
+    try:
+        cfg = StudyConfig.model_validate_json(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        errors = (
+            [{"loc": list(x["loc"]), "msg": x["msg"]} for x in e.errors(include_url=False)]
+            if isinstance(e, ValidationError)
+            else [{"loc": [], "msg": str(e)}]
+        )
+        print_json({"ok": False, "errors": json.loads(json.dumps(errors, default=str))})
+        raise typer.Exit(1) from None
+    steps = plan(cfg, 0, 0)
+    print_json(
+        {
+            "ok": True,
+            "conditions": cfg.condition_names,
+            "steps": len(steps),
+            "trials": sum(isinstance(s, TrialSlot) for s in steps),
+        }
+    )
+
+
+@study_app.command("demo-config")
+def study_demo_config() -> None:
+    """Print the demo study's configuration (the paper's study) as JSON, a template to edit."""
+    from server.study.config import load_demo_config
+
+    print_json(load_demo_config().model_dump(mode="json"))
