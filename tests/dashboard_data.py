@@ -82,8 +82,7 @@ def complete_participant(sessions, store, token: str, seed: int, ticks: int = 6)
             elif isinstance(step, protocol.QuestionnaireStep):
                 effect = CONDITION_EFFECT[step.condition]
                 answers = {
-                    i.id: max(1, min(7, round(7 - effect + rng.uniform(-1, 1))))
-                    for i in step.items
+                    i.id: max(1, min(7, round(7 - effect + rng.uniform(-1, 1)))) for i in step.items
                 }
                 service.submit_questionnaire(db, p, step.id, secrets.token_hex(6), answers)
                 db.commit()
@@ -136,3 +135,20 @@ def populate(sessions, store, study_id: int, n: int, seed: int = 1) -> list[str]
             tokens.append(p.token)
         complete_participant(sessions, store, tokens[-1], seed * 1000 + k)
     return tokens
+
+
+_POPULATED: dict[str, tuple[int, str, list[str]]] = {}
+
+
+def populated_study(db_url: str, sessions, store, n: int = 3) -> tuple[int, str, list[str]]:
+    """(study id, name, tokens) of one study per database with `n` complete participants,
+    built once per test session (shared by the export and results tests)."""
+    if db_url not in _POPULATED:
+        sid = make_study(sessions)
+        tokens = populate(sessions, store, sid, n)
+        from server.db.models import Study
+
+        with sessions() as db:
+            name = db.get(Study, sid).name
+        _POPULATED[db_url] = (sid, name, tokens)
+    return _POPULATED[db_url]

@@ -1,10 +1,11 @@
 """The study export: one zip of long-format CSV files, a data dictionary and the configuration.
 
 Every CSV file and column is declared once in `FILES` (name, unit, meaning); the headers and the
-README's data dictionary are both generated from it, so they cannot disagree. `measures.csv` and
-`rankings.csv` are the analysis's input format (`socnav analyze --from-csv measures.csv
---rankings rankings.csv`). The export includes every participant (status column), every trial
-attempt (status column) and every recorded tick; writing it is recorded in the audit log.
+README's data dictionary are both generated from it, so they cannot disagree. `measures.csv`,
+`rankings.csv` and `analysis.json` are the analysis's input (`socnav analyze --from-csv
+measures.csv --rankings rankings.csv --config analysis.json`). The export includes every
+participant (status column), every trial attempt (status column) and every recorded tick;
+writing it is recorded in the audit log.
 """
 
 from __future__ import annotations
@@ -251,7 +252,10 @@ def readme(study_name: str, generated_at: datetime, counts: dict[str, int]) -> s
         f"Schema {SCHEMA}, generated {_iso(generated_at)} by socnav-assist.",
         "CSV files are UTF-8, comma-separated, with a header row; an empty cell is missing.",
         "Times are ISO 8601 UTC; positions are in the layout frame (metres, x right, y up).",
-        "`study.json` holds the configuration of every study version.",
+        "`study.json` holds the configuration of every study version; `analysis.json` the",
+        "analysis configuration (condition order, which conditions each measure applies to,",
+        "labels). Re-analyse with `socnav analyze --from-csv measures.csv --rankings",
+        "rankings.csv --config analysis.json --out DIR`.",
         "",
         "## Data dictionary",
     ]
@@ -487,9 +491,8 @@ def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[st
         done(e)
 
         e = entry("measures.csv")
-        analysed = from_db.analysed_participants(db, studies)
-        config = from_db.analysis_config(studies[-1].config, [])
-        for r in from_db.applicable(from_db.measure_rows(db, analysed), config):
+        analysed, analysis_cfg = from_db.analysed_rows(db, studies)
+        for r in analysed:
             e.row([r.participant, r.condition, r.measure, r.value, r.source])
         done(e)
 
@@ -518,6 +521,9 @@ def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[st
             ],
         }
         zf.writestr("study.json", json.dumps(study_json, indent=2, sort_keys=True) + "\n")
+        zf.writestr(
+            "analysis.json", analysis_cfg.model_dump_json(indent=2, exclude_none=True) + "\n"
+        )
         zf.writestr("README.md", readme(study_name, generated, counts))
     return {
         "study": study_name,

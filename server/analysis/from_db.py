@@ -188,13 +188,18 @@ def applicable(rows: Iterable[MeasureRow], config: AnalysisConfig) -> list[Measu
     return out
 
 
+def analysed_rows(db: Session, studies: list[Study]) -> tuple[list[MeasureRow], AnalysisConfig]:
+    """The measures rows that enter the analysis and the analysis configuration."""
+    rows = measure_rows(db, analysed_participants(db, studies))
+    config = analysis_config(studies[-1].config, dict.fromkeys(r.measure for r in rows))
+    return applicable(rows, config), config
+
+
 def study_data(db: Session, name: str) -> StudyData:
     """Measures, rankings and analysis configuration of the stored study `name`."""
     studies = study_versions(db, name)
     people = analysed_participants(db, studies)
-    rows = measure_rows(db, people)
-    config = analysis_config(studies[-1].config, dict.fromkeys(r.measure for r in rows))
-    rows = applicable(rows, config)
+    rows, config = analysed_rows(db, studies)
     observations = [
         Observation(r.participant, r.condition, r.measure, r.value, r.source) for r in rows
     ]
