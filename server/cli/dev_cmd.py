@@ -74,3 +74,35 @@ def lock() -> None:
     )
     (ROOT / "requirements.lock").write_text(header + frozen)
     typer.echo("wrote requirements.lock")
+
+
+def cli_reference() -> str:
+    """The README's CLI reference: every command with its options, from the CLI itself."""
+    import typer.main
+
+    root = typer.main.get_command(app)
+    lines: list[str] = []
+
+    def walk(cmd, path: list[str]) -> None:
+        if hasattr(cmd, "commands"):  # a group (typer vendors its own click)
+            for name in sorted(cmd.commands):
+                walk(cmd.commands[name], [*path, name])
+            return
+        opts = []
+        for p in cmd.params:
+            if p.name == "help" or getattr(p, "param_type_name", "") != "option":
+                continue
+            opts.append(max(p.opts, key=len))
+        first_paragraph = (cmd.help or "").strip().split("\n\n")[0]
+        summary = " ".join(first_paragraph.split())
+        usage = " ".join(["./socnav", *path, *(f"[{o}]" for o in opts)])
+        lines.append(f"- `{usage}`  \n  {summary}")
+
+    walk(root, [])
+    return "\n".join(lines) + "\n"
+
+
+@app.command("cli-reference")
+def cli_reference_cmd() -> None:
+    """Print the CLI reference (Markdown) that README.md carries."""
+    typer.echo(cli_reference(), nl=False)
