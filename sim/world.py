@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from sim.geometry import distance_field, obstacles_signed_distance
+from sim.geometry import distance_field, polygon_edges, segments_distance
 from sim.layout import Layout, load_layout
 from sim.pedestrians import Crowd, CrowdSpec, SocialForceParams
 from sim.physics import Physics
@@ -62,6 +62,10 @@ class World:
         params: SocialForceParams = self.scenario.social_force
         sdf = distance_field(self.layout)
         self._sdf = sdf
+        edges = [polygon_edges(o.vertices()) for o in self.layout.obstacles]
+        self._edges = np.vstack(edges) if edges else np.zeros((0, 4))
+        self._edge_start = np.cumsum([0] + [len(e) for e in edges[:-1]]).astype(np.intp)
+        self._obstacle_ids = [o.id for o in self.layout.obstacles]
         self.crowd = Crowd(spec, params, sdf, self.limits.radius_m)
         start = self.layout.start
         self._pose = (start.x_m, start.y_m, start.theta_rad)
@@ -144,11 +148,11 @@ class World:
         r = self.limits.radius_m
         xy = np.array([[x, y]])
         if float(self._sdf.distance_m(xy)[0]) - r <= CONTACT_TOLERANCE_M + 0.02:
-            per = obstacles_signed_distance(xy, self.layout.obstacles)[0] - r
+            edge_d = segments_distance(xy, self._edges)[0]
+            per = np.minimum.reduceat(edge_d, self._edge_start) - r
             found |= {
-                ("obstacle", o.id)
-                for o, d in zip(self.layout.obstacles, per, strict=True)
-                if d <= CONTACT_TOLERANCE_M
+                ("obstacle", self._obstacle_ids[k])
+                for k in np.nonzero(per <= CONTACT_TOLERANCE_M)[0]
             }
         if self.crowd.n:
             gap = np.hypot(self._ped_pos[:, 0] - x, self._ped_pos[:, 1] - y)

@@ -9,23 +9,6 @@ import typer
 from server.cli.app import bench_app, print_json, sim_app
 
 
-def straight_to_goal_command(state: Any, goal_xy: tuple[float, float]) -> Any:
-    """The built-in operator of `sim run`: turn towards the goal and drive at it (it does not
-    avoid anything: tables on the way give obstacle collisions)."""
-    import math
-
-    from sim.state import Command
-
-    r = state.robot
-    dx, dy = goal_xy[0] - r.x_m, goal_xy[1] - r.y_m
-    dist = math.hypot(dx, dy)
-    if dist < 0.05:
-        return Command(0.0, 0.0)
-    alpha = (math.atan2(dy, dx) - r.theta_rad + math.pi) % (2 * math.pi) - math.pi
-    v = min(1.0, dist) * max(0.0, math.cos(alpha))
-    return Command(v, max(-1.5, min(1.5, 2.0 * alpha)))
-
-
 def run_trial(
     layout: str, scenario: str, seed: int, seconds: float, operator: str = "straight"
 ) -> dict[str, Any]:
@@ -37,14 +20,17 @@ def run_trial(
 
     from sim.geometry import union_signed_distance
     from sim.metrics import Trajectory, trial_metrics
-    from sim.paths import path_operator
+    from sim.operator import PathOperator, StraightToGoal
     from sim.state import DT_S
     from sim.world import World
 
     world = World()
     state = world.reset(layout, scenario, seed)
-    goal = (world.layout.goal.x_m, world.layout.goal.y_m)
-    follower = path_operator(world.layout) if operator == "path" else None
+    driver = (
+        PathOperator(world.layout)
+        if operator == "path"
+        else StraightToGoal.for_layout(world.layout)
+    )
     digest = hashlib.sha256()
 
     def absorb(s: Any) -> None:
@@ -58,10 +44,7 @@ def run_trial(
     step_s = []
     ticks = round(seconds / DT_S)
     for _ in range(ticks):
-        if follower is not None:
-            command = follower.command(state.robot)
-        else:
-            command = straight_to_goal_command(state, goal)
+        command = driver.command(state)
         t0 = time.perf_counter()
         state = world.step(command)
         step_s.append(time.perf_counter() - t0)
@@ -215,18 +198,18 @@ def bench_world(
 
     import numpy as np
 
-    from sim.paths import path_operator
+    from sim.operator import PathOperator
     from sim.scenario import crowd_scenario
     from sim.world import World
 
     world = World()
     state = world.reset(layout, crowd_scenario(pedestrians), seed)
-    follower = path_operator(world.layout)
+    driver = PathOperator(world.layout)
     for _ in range(60):
-        state = world.step(follower.command(state.robot))
+        state = world.step(driver.command(state))
     times = []
     for _ in range(steps):
-        command = follower.command(state.robot)
+        command = driver.command(state)
         t0 = time.perf_counter()
         state = world.step(command)
         times.append(time.perf_counter() - t0)
