@@ -108,8 +108,8 @@ function show(state) {
   if (step.kind === "trial") {
     $("phase").textContent = step.phase === "familiarization"
       ? "Practice drive"
-      : `${PHASES[step.phase]} — trial ${step.index} of ${step.total}` +
-        (step.block ? ` (block ${step.block})` : "");
+      : `${PHASES[step.phase]} — trial ${step.index + 1} of ${step.total}` +
+        (step.block != null ? ` (block ${step.block + 1})` : "");
     page.hidden = true;
     drive.show(step);
     return;
