@@ -105,11 +105,16 @@ def test_config_errors_name_the_field(cfg):
             raw, rankings=[*raw["rankings"][:2], {**raw["rankings"][2], "applies_to": ["nope"]}]
         ),
         "layouts": dict(raw, layouts=["hall-a", "hall-a"]),
+        "unknown layout 'hall-z'": dict(raw, layouts=["hall-a", "hall-z"]),
+        "unknown scenario 'stampede'": dict(raw, scenarios=["approach", "stampede"]),
+        "familiarization.layout": dict(
+            raw, familiarization={**raw["familiarization"], "layout": "moon"}
+        ),
     }
     for name, bad in cases.items():
         with pytest.raises(ValidationError) as e:
             StudyConfig.model_validate(bad)
-        assert name.split(".")[0] in str(e.value), name
+        assert name.split(".")[0] in str(e.value), (name, str(e.value))
     bad_cond = dict(
         raw,
         conditions=[*raw["conditions"], {"name": "X", "haptic": True, "overlays": ["sparkles"]}],

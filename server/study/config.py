@@ -87,6 +87,28 @@ class StudyConfig(_Strict):
             raise ValueError("names must be 1-64 characters")
         return v
 
+    @field_validator("layouts")
+    @classmethod
+    def _known_layouts(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        from sim.layout import list_layouts
+
+        known = list_layouts()
+        for name in v:
+            if name not in known:
+                raise ValueError(f"unknown layout {name!r}; known: {', '.join(known)}")
+        return v
+
+    @field_validator("scenarios")
+    @classmethod
+    def _known_scenarios(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        from sim.scenario import list_scenarios
+
+        known = list_scenarios()
+        for name in v:
+            if name not in known:
+                raise ValueError(f"unknown scenario {name!r}; known: {', '.join(known)}")
+        return v
+
     @field_validator("assistance")
     @classmethod
     def _assist_params(cls, v: dict[str, Any]) -> dict[str, Any]:
@@ -110,6 +132,17 @@ class StudyConfig(_Strict):
         if self.trials_per_block % len(self.scenarios):
             raise ValueError(
                 f"trials_per_block: must be a multiple of the {len(self.scenarios)} scenarios"
+            )
+        from sim.layout import list_layouts
+        from sim.scenario import list_scenarios
+
+        if self.familiarization.layout not in list_layouts():
+            raise ValueError(
+                f"familiarization.layout: unknown layout {self.familiarization.layout!r}"
+            )
+        if self.familiarization.scenario not in list_scenarios():
+            raise ValueError(
+                f"familiarization.scenario: unknown scenario {self.familiarization.scenario!r}"
             )
         if self.familiarization.condition not in names:
             raise ValueError(
