@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -27,8 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from assist.conditions import Condition, OverlayName
 from assist.decision import Decision
 from sim.camera.params import CameraParams
-from sim.camera.projection import CameraView
-from sim.camera.raster import DisplayList
+from sim.camera.projection import CameraView, clip_polygon_near
 from sim.robot import FREIGHT
 from sim.state import WorldState
 
@@ -73,15 +73,45 @@ def _ribbon(path: np.ndarray, width_m: float) -> np.ndarray | None:
     pts = pts[keep]
     if pts.shape[0] < 2:
         return None
-    d = np.gradient(pts, axis=0)
+    d = np.empty_like(pts)
+    d[1:-1] = pts[2:] - pts[:-2]
+    d[0], d[-1] = pts[1] - pts[0], pts[-1] - pts[-2]
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     normal = np.stack([-d[:, 1], d[:, 0]], axis=1) * (0.5 * width_m)
     return np.vstack([pts + normal, (pts - normal)[::-1]])
 
 
-def _floor_polygon(dl: DisplayList, view: CameraView, poly: np.ndarray | None, bgr) -> None:
-    if poly is not None:
-        dl.add(view.floor_to_camera(poly), bgr, 0.0, convex=False)
+@lru_cache(maxsize=16)
+def _footprint_px(params: CameraParams, radius_m: float, ahead_m: float) -> list[np.ndarray]:
+    """The footprint overlay's polygons in pixels (4 fractional bits), for a robot at the
+    origin heading +x: two lines at +-radius up to `ahead_m` and the circle there."""
+    view = CameraView.from_pose(params, 0.0, 0.0, 0.0)
+    w = 0.04
+    dl_polys = []
+    for side in (1.0, -1.0):
+        line = np.array([[0.0, side * radius_m], [ahead_m, side * radius_m]])
+        dl_polys.append(_ribbon(line, w))
+    ang = np.linspace(0.0, 2.0 * math.pi, 33)
+    dl_polys.append(
+        np.array([ahead_m, 0.0]) + radius_m * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    )
+    dl_polys[-1] = _ribbon(dl_polys[-1], w)
+    out = []
+    for poly in dl_polys:
+        cam = clip_polygon_near(view.floor_to_camera(poly), params.near_m)
+        if cam.shape[0] >= 3:
+            out.append(np.clip(view.project(cam) * 16.0, -(2**26), 2**26).astype(np.int32))
+    return out
+
+
+def _fill_floor(img: np.ndarray, view: CameraView, poly: np.ndarray | None, bgr) -> None:
+    """Fill a floor polygon (K, 2), clipped at the near plane, in perspective."""
+    if poly is None:
+        return
+    cam = clip_polygon_near(view.floor_to_camera(poly), view.params.near_m)
+    if cam.shape[0] >= 3:
+        pts = np.clip(view.project(cam) * 16.0, -(2**26), 2**26).astype(np.int32)
+        cv2.fillPoly(img, [pts], bgr, cv2.LINE_8, 4)
 
 
 def draw_overlays(
@@ -100,28 +130,17 @@ def draw_overlays(
     view = CameraView.from_robot(params, state.robot)
     robot = state.robot
 
-    floor = DisplayList()
     if "footprint" in ov:
-        c, sn = math.cos(robot.theta_rad), math.sin(robot.theta_rad)
-        fwd, left = np.array([c, sn]), np.array([-sn, c])
-        here = np.array([robot.x_m, robot.y_m])
-        r, w = robot.radius_m, 0.04
-        ahead = s.footprint_ahead_m
-        for side in (1.0, -1.0):
-            a = here + side * r * left
-            line = np.array([a, a + ahead * fwd])
-            _floor_polygon(floor, view, _ribbon(line, w), BLUE_BGR)
-        ang = np.linspace(0.0, 2.0 * math.pi, 33)
-        circle = here + ahead * fwd + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        _floor_polygon(floor, view, _ribbon(circle, w), BLUE_BGR)
+        # Fixed to the robot, so fixed in the image: projected once per camera and size.
+        polys = _footprint_px(params, round(robot.radius_m, 4), s.footprint_ahead_m)
+        cv2.fillPoly(img, polys, BLUE_BGR, cv2.LINE_8, 4)
         report.drawn.append("footprint")
     if decision is not None and "operator_path" in ov:
-        _floor_polygon(floor, view, _ribbon(decision.operator_path, s.path_width_m), GREEN_BGR)
+        _fill_floor(img, view, _ribbon(decision.operator_path, s.path_width_m), GREEN_BGR)
         report.drawn.append("operator_path")
     if decision is not None and "guidance_path" in ov and decision.guidance_visible:
-        _floor_polygon(floor, view, _ribbon(decision.guidance_path, s.path_width_m), RED_BGR)
+        _fill_floor(img, view, _ribbon(decision.guidance_path, s.path_width_m), RED_BGR)
         report.drawn.append("guidance_path")
-    floor.draw(img, view)
 
     h, w_px = img.shape[:2]
     if decision is not None and "steering_bars" in ov:

@@ -8,7 +8,7 @@ colour family. Group hues come from a different offset of the same sequence.
 from __future__ import annotations
 
 import colorsys
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -59,3 +59,11 @@ def pedestrian_colours(
             }
         )
     return out
+
+
+@lru_cache(maxsize=64)
+def pedestrian_colours_cached(
+    ids: tuple[int, ...], groups: tuple[int, ...]
+) -> list[dict[str, tuple[int, int, int]]]:
+    """`pedestrian_colours` memoised on (ids, groups) tuples (they rarely change)."""
+    return pedestrian_colours(np.asarray(ids), np.asarray(groups))

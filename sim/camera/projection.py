@@ -55,15 +55,14 @@ class CameraView:
 
     def to_camera(self, pts_m: np.ndarray) -> np.ndarray:
         """World points (N, 3) -> camera coordinates (N, 3)."""
-        return (np.asarray(pts_m, dtype=np.float64) - self.eye_m) @ self.rot.T
+        d = np.asarray(pts_m, dtype=np.float64).reshape(-1, 3) - self.eye_m
+        return _rotate(self.rot, d[:, 0], d[:, 1], d[:, 2])
 
     def floor_to_camera(self, xy_m: np.ndarray, z_m: float = 0.0) -> np.ndarray:
         """Floor-plane points (N, 2) at height z_m -> camera coordinates (N, 3)."""
         xy = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
-        d = np.empty((xy.shape[0], 3))
-        d[:, 0:2] = xy - self.eye_m[0:2]
-        d[:, 2] = z_m - self.eye_m[2]
-        return d @ self.rot.T
+        e = self.eye_m
+        return _rotate(self.rot, xy[:, 0] - e[0], xy[:, 1] - e[1], z_m - e[2])
 
     def project(self, cam: np.ndarray) -> np.ndarray:
         """Camera points (N, 3) with z > 0 -> pixel coordinates (N, 2) as floats."""
@@ -87,6 +86,16 @@ class CameraView:
         return uv, front
 
 
+def _rotate(rot: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray | float) -> np.ndarray:
+    """rot @ [dx, dy, dz] per point, written out: small matrix products through BLAS cost
+    tens of microseconds each on a loaded machine."""
+    out = np.empty((dx.shape[0], 3))
+    r = rot.tolist()
+    for i in range(3):
+        out[:, i] = r[i][0] * dx + r[i][1] * dy + r[i][2] * dz
+    return out
+
+
 def clip_polygon_near(cam: np.ndarray, near_m: float) -> np.ndarray:
     """Clip a polygon (M, 3) in camera coordinates to z >= near_m (Sutherland-Hodgman against
     one plane; any simple polygon, convex or not). Returns (K, 3), K = 0 when fully behind."""
@@ -96,17 +105,18 @@ def clip_polygon_near(cam: np.ndarray, near_m: float) -> np.ndarray:
         return cam
     if not inside.any():
         return cam[:0]
-    out: list[np.ndarray] = []
-    m = cam.shape[0]
+    pts = cam.tolist()  # small polygons: plain floats beat per-vertex numpy calls
+    m = len(pts)
+    out: list[list[float]] = []
     for i in range(m):
-        a, b = cam[i], cam[(i + 1) % m]
-        ia, ib = inside[i], inside[(i + 1) % m]
+        a, b = pts[i], pts[(i + 1) % m]
+        ia, ib = a[2] >= near_m, b[2] >= near_m
         if ia:
             out.append(a)
         if ia != ib:
             t = (near_m - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out)
+            out.append([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), near_m])
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
 
 
 def clip_segments_near(

@@ -23,28 +23,10 @@ LIMIT = float(2**26)
 
 @dataclass(slots=True)
 class Drawn:
-    """What a display list drew: the tags of drawn polygons and their image boxes."""
+    """What a display list drew: how many polygons, and the tags of those drawn."""
 
     polygons: int = 0
-    _tags: list[Hashable] = field(default_factory=list)
-    _boxes: list[tuple[float, float, float, float]] = field(default_factory=list)
-
-    @property
-    def tags(self) -> set[Hashable]:
-        """Tags of which at least one polygon was drawn."""
-        return set(self._tags)
-
-    @property
-    def bbox_px(self) -> dict[Hashable, tuple[int, int, int, int]]:
-        """tag -> (u0, v0, u1, v1), the union of its drawn polygons' image boxes."""
-        out: dict[Hashable, tuple[int, int, int, int]] = {}
-        for tag, bx in zip(self._tags, self._boxes, strict=True):
-            b = (int(bx[0]), int(bx[1]), int(bx[2]), int(bx[3]))
-            old = out.get(tag)
-            if old is not None:
-                b = (min(old[0], b[0]), min(old[1], b[1]), max(old[2], b[2]), max(old[3], b[3]))
-            out[tag] = b
-        return out
+    tags: set[Hashable] = field(default_factory=set)
 
 
 class DisplayList:
@@ -68,12 +50,39 @@ class DisplayList:
         tag: Hashable = None,
         convex: bool = True,
     ) -> None:
-        """Queue one polygon (K >= 3, 3) in camera coordinates with its base colour."""
+        """Queue one polygon (K >= 3, 3) in camera coordinates with its base colour; when it
+        is drawn, its `tag` is reported."""
         self._polys.append(cam)
         self._bgr.append(bgr)
         self._depth.append(depth_m)
         self._tags.append(tag)
         self._convex.append(convex)
+
+    def extend(
+        self,
+        polys: list[np.ndarray],
+        bgrs: list[tuple[float, float, float]],
+        depth_m: float,
+        tag: Hashable,
+    ) -> None:
+        """Queue the (convex) parts of one object, at one depth, with one tag."""
+        k = len(polys)
+        self._polys.extend(polys)
+        self._bgr.extend(bgrs)
+        self._depth.extend([depth_m] * k)
+        self._tags.extend([tag] * k)
+        self._convex.extend([True] * k)
+
+    def add_block(
+        self, polys: list[np.ndarray], bgr: tuple[float, float, float], depths_m: list[float]
+    ) -> None:
+        """Queue many untagged convex polygons of one base colour."""
+        k = len(polys)
+        self._polys.extend(polys)
+        self._bgr.extend([bgr] * k)
+        self._depth.extend(depths_m)
+        self._tags.extend([None] * k)
+        self._convex.extend([True] * k)
 
     def draw(
         self,
@@ -99,8 +108,11 @@ class DisplayList:
         u = p.cx_px + f * allc[:, 0] * inv
         v = p.cy_px + f * allc[:, 1] * inv
         umin, umax = np.minimum.reduceat(u, starts), np.maximum.reduceat(u, starts)
+        # Boxes entirely off the image are culled (a polygon crossing the near plane is
+        # clipped first, below).
         vmin, vmax = np.minimum.reduceat(v, starts), np.maximum.reduceat(v, starts)
-        visible = behind | ~((umax < 0) | (umin > w) | (vmax < 0) | (vmin > h))
+        gone = np.logical_and.reduceat(z < near, starts)  # wholly behind the near plane
+        visible = ~gone & (behind | ~((umax < 0) | (umin > w) | (vmax < 0) | (vmin > h)))
         pts = np.empty((allc.shape[0], 2), dtype=np.int32)
         pts[:, 0] = np.clip(u * SCALE, -LIMIT, LIMIT)
         pts[:, 1] = np.clip(v * SCALE, -LIMIT, LIMIT)
@@ -108,13 +120,13 @@ class DisplayList:
         if shade is not None:
             bgr = shade(bgr, np.asarray(self._depth, dtype=np.float64))
         colours = np.clip(bgr, 0, 255).astype(np.int32).tolist()
-        starts_l, lens_l = starts.tolist(), lens.tolist()
-        umin_l, vmin_l, umax_l, vmax_l = umin.tolist(), vmin.tolist(), umax.tolist(), vmax.tolist()
-        tags_out, boxes_out = out._tags, out._boxes
+        starts_l, ends_l = starts.tolist(), (starts + lens).tolist()
+        behind_l = behind.tolist()
+        tags, convex, tag_set = self._tags, self._convex, out.tags
+        fill_convex, fill = cv2.fillConvexPoly, cv2.fillPoly
+        n = 0
         for i in np.flatnonzero(visible).tolist():
-            s = starts_l[i]
-            colour = colours[i]
-            if behind[i]:
+            if behind_l[i]:
                 clipped = clip_polygon_near(self._polys[i], near)
                 if clipped.shape[0] < 3:
                     continue
@@ -127,17 +139,14 @@ class DisplayList:
                 ):
                     continue
                 poly = np.clip(uv * SCALE, -LIMIT, LIMIT).astype(np.int32)
-                box = (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max())
             else:
-                poly = pts[s : s + lens_l[i]]
-                box = (umin_l[i], vmin_l[i], umax_l[i], vmax_l[i])
-            if self._convex[i]:
-                cv2.fillConvexPoly(img, poly, colour, cv2.LINE_8, SHIFT)
+                poly = pts[starts_l[i] : ends_l[i]]
+            if convex[i]:
+                fill_convex(img, poly, colours[i], cv2.LINE_8, SHIFT)
             else:
-                cv2.fillPoly(img, [poly], colour, cv2.LINE_8, SHIFT)
-            out.polygons += 1
-            tag = self._tags[i]
-            if tag is not None:
-                tags_out.append(tag)
-                boxes_out.append(box)
+                fill(img, [poly], colours[i], cv2.LINE_8, SHIFT)
+            n += 1
+            if tags[i] is not None:
+                tag_set.add(tags[i])
+        out.polygons = n
         return out

@@ -1,20 +1,25 @@
 """The first-person renderer: a flat-shaded view of the hall from the robot's camera.
 
 `Scene(layout, params)` precomputes everything static (the background with the floor's and
-ceiling's depth shading per image row, wall panels, table boxes, the floor grid); then
-`scene.render(state)` draws one frame in about a millisecond with OpenCV polygon fills (which
-release the GIL) and returns the image with a `RenderInfo` saying what was drawn.
+ceiling's depth shading per image row, the walls, the table boxes, the floor grid, the body
+template); then `scene.render(state)` draws one frame in a millisecond or two with OpenCV
+polygon fills (which release the GIL) and returns the image with a `RenderInfo` of what was
+drawn.
 
 Drawing order (painter's algorithm, farther first):
 1. background: ceiling and floor, shaded by camera depth (exact per row for a level camera);
-2. the floor grid (1 m tiles) up to 14 m depth, fading out, clipped to the near plane;
+2. the floor grid (1 m tiles) up to 10 m depth, fading out, clipped to the near plane;
 3. floor decals: the goal disc, group rings, shadows of pedestrians;
-4. the hall's boundary walls in 2 m panels (nothing stands behind them);
+4. the hall's boundary walls with baseboards (nothing stands behind them);
 5. standing things sorted by distance, farthest first: tables and interior walls as boxes
    (back faces culled), pedestrians as camera-facing bodies with heads, the goal flag.
 
-Polygons are clipped against the near plane in camera space before projection. Depth shading
-blends every colour towards a haze colour with camera depth.
+Steps 4-5 are one batch: every polygon of the frame sits in one padded (T, K, 3) array of
+camera-space vertices (a polygon with fewer than K vertices repeats its last one), so the
+transform, back-face test, projection, culling, ordering (numpy lexsort on object distance,
+then part) and depth shading are a few vectorised operations; Python only loops over the
+fills. Polygons crossing the near plane are clipped in camera space before projection.
+Depth shading blends every colour towards a haze colour with camera depth.
 """
 
 from __future__ import annotations
@@ -25,10 +30,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from sim.camera.palette import group_bgr, pedestrian_colours
+from sim.camera.palette import group_bgr, pedestrian_colours_cached
 from sim.camera.params import CameraParams
-from sim.camera.projection import CameraView
-from sim.camera.raster import DisplayList
+from sim.camera.projection import CameraView, clip_polygon_near
 from sim.layout import Layout, Obstacle
 from sim.state import WorldState
 
@@ -44,29 +48,36 @@ CLOTH_SIDE_BGR = (150, 110, 60)
 CLOTH_TOP_BGR = (235, 240, 242)
 INNER_WALL_BGR = (150, 170, 185)
 GOAL_BGR = (0, 190, 255)
-POLE_BGR = (90, 90, 90)
 GOAL_INNER_BGR = (60, 140, 200)
+POLE_BGR = (90, 90, 90)
 SHADOW_BGR = (80, 88, 95)
-GROUP_RING_M = 0.55
-"""A group's floor ring: the convex hull of discs of this radius around its members."""
 
 CEILING_M = 4.0
 """Height of the hall's ceiling (m)."""
 GRID_STEP_M = 1.0
 """Floor tile size (m)."""
-GRID_BANDS_M = ((0.0, 4.0), (4.0, 7.0), (7.0, 10.0), (10.0, 14.0))
+GRID_BANDS_M = ((0.0, 4.0), (4.0, 7.0), (7.0, 10.0))
 """Camera-depth bands of the grid, fading into the floor; none beyond (it would alias)."""
-PANEL_M = 2.0
-"""Walls are drawn in panels of at most this width, each with its own depth shade."""
 BASEBOARD_M = 0.12
+SHADOW_M = 0.28
+GROUP_RING_M = 0.55
+"""A group's floor ring: the convex hull of discs of this radius around its members."""
 HAZE_MAX = 0.6
 HAZE_SCALE_M = 18.0
 LIGHT_DIR = np.array([0.45, 0.8])
 """Horizontal direction the light comes from; faces facing it are brighter."""
-
 HEAD_RADIUS_M = 0.11
-HEAD_CENTRE_M = 1.62
+HEAD_CENTRE_M = 1.57
 STRIDE_M = 1.4
+"""Walking legs swing once per this distance."""
+DETAIL_M = 10.0
+"""Beyond this camera depth, small details are skipped (hair)."""
+K_MAX = 12
+"""Vertices per polygon slot in the batch (shorter polygons repeat their last vertex)."""
+
+WALL_KEY = 1e9
+"""Sort key of the boundary walls: drawn before everything standing."""
+TAG_NONE, TAG_PANEL, TAG_BOX, TAG_PED, TAG_GOAL = 0, 1, 2, 3, 4
 
 
 def haze(colour: BGR | np.ndarray, depth_m: float) -> BGR:
@@ -74,6 +85,12 @@ def haze(colour: BGR | np.ndarray, depth_m: float) -> BGR:
     k = HAZE_MAX * (1.0 - math.exp(-max(depth_m, 0.0) / HAZE_SCALE_M))
     c = np.asarray(colour, dtype=np.float64) * (1.0 - k) + HAZE_BGR * k
     return int(c[0]), int(c[1]), int(c[2])
+
+
+def haze_many(bgr: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+    """Vectorised `haze`: (P, 3) base colours at (P,) depths -> drawn colours (float)."""
+    k = HAZE_MAX * (1.0 - np.exp(-np.maximum(depth_m, 0.0) / HAZE_SCALE_M))
+    return bgr * (1.0 - k[:, None]) + HAZE_BGR[None, :] * k[:, None]
 
 
 def _lambert(colour: BGR, normal_xy: np.ndarray) -> BGR:
@@ -109,28 +126,12 @@ def _convex(v: np.ndarray) -> bool:
     return bool((cross >= -1e-12).all())
 
 
-@dataclass(frozen=True, slots=True)
-class _Box:
-    """A prism standing on the floor: a table (with a cloth) or an interior wall."""
-
-    id: str
-    base: np.ndarray  # (M, 2) ccw
-    height_m: float
-    normals: np.ndarray  # (M, 2)
-    side_bgr: tuple[BGR, ...]  # per edge, lit
-    top_bgr: BGR
-    convex: bool
-    centre: np.ndarray  # (2,)
-
-
-@dataclass(frozen=True, slots=True)
-class _FacesView:
-    """The boxes' side faces seen from one camera: camera points, front-facing, depths."""
-
-    cam: np.ndarray
-    facing: list[bool]
-    depth: list[float]
-    box_cam: np.ndarray
+def _pad(points: np.ndarray, k: int) -> np.ndarray:
+    """A polygon (M, D) padded to k rows by repeating its last vertex."""
+    m = points.shape[0]
+    if m >= k:
+        return points
+    return np.vstack([points, np.repeat(points[-1:], k - m, axis=0)])
 
 
 @dataclass(slots=True)
@@ -141,8 +142,8 @@ class RenderInfo:
       outside the image is absent.
     - `ped_bbox_px`: id -> (u0, v0, u1, v1) image box of the drawn body.
     - `ped_shirt_bgr`: id -> the shirt colour as drawn (after depth shading).
-    - `boxes`: ids of the tables/interior walls drawn; `panels`: wall panels drawn.
-    - `goal_visible`: the goal flag was drawn.
+    - `boxes`: ids of the tables/interior walls drawn (sorted); `panels`: wall faces drawn.
+    - `goal_visible`: the goal flag was drawn; `polygons`: fills issued.
     """
 
     pedestrians: list[int] = field(default_factory=list)
@@ -154,6 +155,123 @@ class RenderInfo:
     polygons: int = 0
 
 
+@dataclass(frozen=True, slots=True)
+class _Static:
+    """Every wall, baseboard, seam, table face and table top as one padded batch.
+
+    - `pts` (S, K, 3) world vertices, `lens` (S,) real vertex counts;
+    - `normal` (S, 2) outward horizontal normal (zero for tops), `top_m` (S,): a top is seen
+      only from above this height (-inf for vertical faces);
+    - `owner` (S,): -1 for boundary walls, else the box index; `sub` (S,) order within owner;
+    - `bgr` (S, 3) lit base colours; `tag` (S,) TAG_*; `convex` (S,) bool.
+    """
+
+    pts: np.ndarray
+    lens: np.ndarray
+    normal: np.ndarray
+    top_m: np.ndarray
+    owner: np.ndarray
+    sub: np.ndarray
+    bgr: np.ndarray
+    tag: np.ndarray
+    convex: np.ndarray
+
+
+def _build_static(layout: Layout) -> tuple[_Static, list[str], np.ndarray]:
+    """The static batch, the box ids and the box centres (B, 2)."""
+    rows: list[tuple[np.ndarray, np.ndarray, float, int, int, BGR, int, bool]] = []
+
+    def quad(a, b, lo, hi):
+        return np.array([[a[0], a[1], lo], [b[0], b[1], lo], [b[0], b[1], hi], [a[0], a[1], hi]])
+
+    inner_walls = [w for w in layout.walls if not _is_boundary(w, layout)]
+    for ob in layout.walls:
+        if ob in inner_walls:
+            continue
+        v = ob.vertices()
+        nrm = _edge_normals(v)
+        for i in range(v.shape[0]):
+            a, b = v[i], v[(i + 1) % v.shape[0]]
+            rows.append(
+                (quad(a, b, 0.0, ob.height_m), nrm[i], -np.inf, -1, 0, _lambert(WALL_BGR, nrm[i]),
+                 TAG_PANEL, True)
+            )  # fmt: skip
+            rows.append(
+                (quad(a, b, 0.0, BASEBOARD_M), nrm[i], -np.inf, -1, 1, BASEBOARD_BGR, TAG_NONE,
+                 True)
+            )  # fmt: skip
+    boxes = [(t, CLOTH_SIDE_BGR, CLOTH_TOP_BGR) for t in layout.tables]
+    boxes += [(w, INNER_WALL_BGR, INNER_WALL_BGR) for w in inner_walls]
+    ids, centres = [], []
+    k_max = K_MAX
+    for j, (ob, side, top) in enumerate(boxes):
+        v = ob.vertices()
+        nrm = _edge_normals(v)
+        h = ob.height_m
+        for i in range(v.shape[0]):
+            a, b = v[i], v[(i + 1) % v.shape[0]]
+            rows.append((quad(a, b, 0.0, h), nrm[i], -np.inf, j, 0, _lambert(side, nrm[i]),
+                         TAG_BOX, True))  # fmt: skip
+        top_pts = np.hstack([v, np.full((v.shape[0], 1), h)])
+        k_max = max(k_max, v.shape[0])
+        rows.append((top_pts, np.zeros(2), h, j, 1, top, TAG_BOX, _convex(v)))
+        ids.append(ob.id)
+        centres.append(v.mean(axis=0))
+    static = _Static(
+        pts=np.stack([_pad(r[0], k_max) for r in rows]) if rows else np.zeros((0, k_max, 3)),
+        lens=np.array([r[0].shape[0] for r in rows], dtype=np.intp),
+        normal=np.array([r[1] for r in rows], dtype=np.float64).reshape(-1, 2),
+        top_m=np.array([r[2] for r in rows], dtype=np.float64),
+        owner=np.array([r[3] for r in rows], dtype=np.intp),
+        sub=np.array([r[4] for r in rows], dtype=np.intp),
+        bgr=np.array([r[5] for r in rows], dtype=np.float64).reshape(-1, 3),
+        tag=np.array([r[6] for r in rows], dtype=np.intp),
+        convex=np.array([r[7] for r in rows], dtype=bool),
+    )
+    return static, ids, np.array(centres, dtype=np.float64).reshape(-1, 2)
+
+
+def _person_parts() -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """A standing person seen from the front, in (lateral_m, height_m) billboard coordinates:
+    padded parts (5, K_MAX, 2), their vertex counts, their colour names."""
+    a = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)
+    head = np.stack([HEAD_RADIUS_M * np.cos(a), HEAD_CENTRE_M + HEAD_RADIUS_M * np.sin(a)], 1)
+    ha = np.linspace(-0.15, math.pi + 0.15, 8)
+    r = HEAD_RADIUS_M * 1.04
+    hair = np.stack([r * np.cos(ha), HEAD_CENTRE_M + 0.01 + r * np.sin(ha)], 1)
+    torso = [[-0.17, 0.84], [0.17, 0.84], [0.22, 1.36], [0.16, 1.47], [-0.16, 1.47], [-0.22, 1.36]]
+    parts = [
+        ("trousers", np.array([[-0.15, 0.0], [-0.03, 0.0], [-0.02, 0.88], [-0.16, 0.88]])),
+        ("trousers", np.array([[0.03, 0.0], [0.15, 0.0], [0.16, 0.88], [0.02, 0.88]])),
+        ("shirt", np.array(torso)),
+        ("skin", head),
+        ("hair", hair),
+    ]
+    return (
+        np.stack([_pad(p, K_MAX) for _, p in parts]),
+        np.array([p.shape[0] for _, p in parts], dtype=np.intp),
+        [name for name, _ in parts],
+    )
+
+
+PERSON_PARTS, PERSON_LENS, PERSON_COLOURS = _person_parts()
+HAIR_PART = PERSON_COLOURS.index("hair")
+PERSON_TOP_M = HEAD_CENTRE_M + HEAD_RADIUS_M + 0.02
+SWING_PLUS = (0, [0, 1])
+"""(part, vertices) of the left foot, which swings +; the right foot (part 1) swings -."""
+SWING_MINUS = (1, [0, 1])
+FLAG = np.stack(
+    [
+        _pad(np.array([[-0.03, 0.0], [0.03, 0.0], [0.03, 2.1], [-0.03, 2.1]]), K_MAX),
+        _pad(np.array([[0.03, 2.1], [0.6, 1.9], [0.03, 1.7]]), K_MAX),
+    ]
+)
+FLAG_LENS = np.array([4, 3], dtype=np.intp)
+_A = np.linspace(0.0, 2.0 * math.pi, K_MAX, endpoint=False)
+CIRCLE = np.stack([np.cos(_A), np.sin(_A)], axis=1)
+"""A unit K_MAX-gon (floor discs)."""
+
+
 class Scene:
     """The static part of the camera's world for one layout; `render` draws a frame."""
 
@@ -161,58 +279,28 @@ class Scene:
         self.layout = layout
         self.params = params or CameraParams()
         self._background = self._make_background()
-        self._panels, self._panel_normals, self._panel_bgr = self._make_panels()
-        self._boxes = self._make_boxes()
+        self._static, self._box_ids, self._box_centres = _build_static(layout)
         self._grid = self._make_grid()
         self._grid_bgr = [
             haze(
                 np.asarray(GRID_BGR, float) * (1 - f) + np.asarray(FLOOR_BGR, float) * f,
                 0.5 * (lo + hi),
             )
-            for (lo, hi), f in zip(GRID_BANDS_M, (0.0, 0.2, 0.45, 0.7), strict=True)
+            for (lo, hi), f in zip(GRID_BANDS_M, (0.0, 0.3, 0.6), strict=True)
         ]
-        self._baseboards = self._panels.copy()
-        if self._baseboards.shape[0]:
-            self._baseboards[:, 2:4, 2] = BASEBOARD_M
-        self._box_centres = np.array([b.centre for b in self._boxes]).reshape(-1, 2)
-        pts, starts, s = [], [], 0
-        for b in self._boxes:
-            m = b.base.shape[0]
-            pts.append(np.hstack([b.base, np.zeros((m, 1))]))
-            pts.append(np.hstack([b.base, np.full((m, 1), b.height_m)]))
-            starts.append(s)
-            s += 2 * m
-        self._box_pts = np.vstack(pts) if pts else np.zeros((0, 3))
-        self._box_start = starts
-        faces, fnorm, fowner, fbgr = [], [], [], []
-        for j, b in enumerate(self._boxes):
-            m = b.base.shape[0]
-            for i in range(m):
-                k = (i + 1) % m
-                x0, y0 = b.base[i]
-                x1, y1 = b.base[k]
-                hb = b.height_m
-                faces.append([[x0, y0, 0.0], [x1, y1, 0.0], [x1, y1, hb], [x0, y0, hb]])
-                fnorm.append(b.normals[i])
-                fowner.append(j)
-                fbgr.append(b.side_bgr[i])
-        self._face_pts = np.asarray(faces, dtype=np.float64).reshape(-1, 4, 3)
-        self._face_normals = np.asarray(fnorm, dtype=np.float64).reshape(-1, 2)
-        self._face_bgr = fbgr
-        self._box_faces = [
-            [f for f, o in enumerate(fowner) if o == j] for j in range(len(self._boxes))
-        ]
-        ang = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
-        self._unit_circle = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        self._grid_cuts = np.array(
+            [max(GRID_BANDS_M[0][0], self.params.near_m)] + [hi for _, hi in GRID_BANDS_M]
+        )
+        self._bgr_cache: dict[tuple, np.ndarray] = {}
+        self._goal = np.array([layout.goal.x_m, layout.goal.y_m])
 
     # --- static geometry -------------------------------------------------------------------
 
     def _make_background(self) -> np.ndarray:
         """Ceiling and floor, each row shaded by its camera depth."""
         p = self.params
-        f = p.focal_px
         pitch = math.radians(p.pitch_down_deg)
-        rows = (np.arange(p.height_px) - p.cy_px) / f
+        rows = (np.arange(p.height_px) - p.cy_px) / p.focal_px
         dz = -math.cos(pitch) * rows - math.sin(pitch)  # world z of the ray (cam z = 1)
         bg = np.empty((p.height_px, p.width_px, 3), dtype=np.uint8)
         for r in range(p.height_px):
@@ -225,54 +313,6 @@ class Scene:
             bg[r, :, :] = haze(base, min(depth, 200.0))
         return bg
 
-    def _make_panels(self) -> tuple[np.ndarray, np.ndarray, list[tuple[BGR, BGR]]]:
-        """Boundary walls' faces split into panels: quads (P, 4, 3), normals, colours."""
-        quads, normals, colours = [], [], []
-        for ob in self.layout.walls:
-            if not _is_boundary(ob, self.layout):
-                continue
-            v = ob.vertices()
-            nrm = _edge_normals(v)
-            for i in range(v.shape[0]):
-                a, b = v[i], v[(i + 1) % v.shape[0]]
-                length = float(np.linalg.norm(b - a))
-                k = max(1, math.ceil(length / PANEL_M - 1e-9))
-                for j in range(k):
-                    pa = a + (b - a) * (j / k)
-                    pb = a + (b - a) * ((j + 1) / k)
-                    hgt = ob.height_m
-                    quads.append(
-                        [[pa[0], pa[1], 0.0], [pb[0], pb[1], 0.0], [pb[0], pb[1], hgt],
-                         [pa[0], pa[1], hgt]]
-                    )  # fmt: skip
-                    normals.append(nrm[i])
-                    tone = 1.0 if j % 2 == 0 else 0.95
-                    wall = tuple(int(c * tone) for c in WALL_BGR)
-                    colours.append((_lambert(wall, nrm[i]), BASEBOARD_BGR))
-        return np.asarray(quads, dtype=np.float64), np.asarray(normals), colours
-
-    def _make_boxes(self) -> list[_Box]:
-        boxes = []
-        inner_walls = [w for w in self.layout.walls if not _is_boundary(w, self.layout)]
-        for ob, side, top in [(t, CLOTH_SIDE_BGR, CLOTH_TOP_BGR) for t in self.layout.tables] + [
-            (w, INNER_WALL_BGR, INNER_WALL_BGR) for w in inner_walls
-        ]:
-            v = ob.vertices()
-            nrm = _edge_normals(v)
-            boxes.append(
-                _Box(
-                    id=ob.id,
-                    base=v,
-                    height_m=ob.height_m,
-                    normals=nrm,
-                    side_bgr=tuple(_lambert(side, n) for n in nrm),
-                    top_bgr=top,
-                    convex=_convex(v),
-                    centre=v.mean(axis=0),
-                )
-            )
-        return boxes
-
     def _make_grid(self) -> np.ndarray:
         """Grid lines on the floor as segments (L, 2, 2): tile seams every GRID_STEP_M."""
         w, h = self.layout.size_m
@@ -284,33 +324,26 @@ class Scene:
     # --- the frame -------------------------------------------------------------------------
 
     def _draw_grid(self, img: np.ndarray, view: CameraView) -> None:
-        """Floor tile seams: each grid line cut at camera depths GRID_BANDS_M, each band in
-        its own colour fading into the floor, nothing beyond the last band."""
-        p = self.params
+        """Floor tile seams: each grid line cut at the camera depths of GRID_BANDS_M (camera
+        depth is linear along a floor line), each band in its own colour fading into the
+        floor, nothing beyond the last band."""
         seg = self._grid
+        if seg.shape[0] == 0:
+            return
         a = view.floor_to_camera(seg[:, 0])
-        b = view.floor_to_camera(seg[:, 1])
-        za, zb = a[:, 2], b[:, 2]
-        dz = zb - za
-        dz = np.where(np.abs(dz) < 1e-9, 1e-9, dz)
-        bands = np.asarray(GRID_BANDS_M)
-        lo = np.maximum(bands[:, 0], p.near_m)[:, None]
-        t0 = np.clip((lo - za[None]) / dz[None], 0.0, 1.0)
-        t1 = np.clip((bands[:, 1:2] - za[None]) / dz[None], 0.0, 1.0)
-        ta, tb = np.minimum(t0, t1).ravel(), np.maximum(t0, t1).ravel()
-        keep = (tb - ta) > 1e-6
-        band = np.repeat(np.arange(bands.shape[0]), za.shape[0])[keep]
-        aa = np.tile(a, (bands.shape[0], 1))[keep]
-        bb = np.tile(b, (bands.shape[0], 1))[keep]
-        ta, tb = ta[keep], tb[keep]
-        ends = np.concatenate([aa + ta[:, None] * (bb - aa), aa + tb[:, None] * (bb - aa)])
-        uv = np.clip(view.project(ends) * 16.0, -(2**26), 2**26).astype(np.int32)
-        k = aa.shape[0]
-        segs = np.stack([uv[:k], uv[k:]], axis=1)
+        d = view.floor_to_camera(seg[:, 1]) - a
+        dz = np.where(np.abs(d[:, 2]) < 1e-9, 1e-9, d[:, 2])
+        t = np.clip((self._grid_cuts[:, None] - a[None, :, 2]) / dz[None], 0.0, 1.0)  # (B+1, L)
+        ends = a[None] + t[..., None] * d[None]  # (B+1, L, 3)
+        ends[..., 2] = np.maximum(ends[..., 2], self.params.near_m)
+        uv = np.clip(view.project(ends.reshape(-1, 3)) * 16.0, -(2**26), 2**26)
+        uv = uv.astype(np.int32).reshape(t.shape[0], t.shape[1], 2)
+        long = np.abs(np.diff(t, axis=0)) > 1e-6  # (B, L)
         for j, colour in enumerate(self._grid_bgr):
-            sel = band == j
+            sel = long[j]
             if sel.any():
-                cv2.polylines(img, segs[sel], False, colour, 1, cv2.LINE_8, 4)
+                segs = np.stack([uv[j][sel], uv[j + 1][sel]], axis=1)
+                cv2.polylines(img, segs, False, colour, 1, cv2.LINE_8, 4)
 
     def render(
         self, state: WorldState, out: np.ndarray | None = None
@@ -321,127 +354,200 @@ class Scene:
         img = out if out is not None else np.empty_like(self._background)
         np.copyto(img, self._background)
         self._draw_grid(img, view)
-        dl = DisplayList()
-        eye = view.eye_m[:2]
+        eye = view.eye_m
         n = state.n_pedestrians
         pos = np.asarray(state.ped_pos_m, dtype=np.float64).reshape(-1, 2)
-
-        # Floor decals: goal disc, group rings, shadows (they never hide anything standing).
-        goal = np.array([self.layout.goal.x_m, self.layout.goal.y_m])
-        gcam = view.floor_to_camera(goal + self.layout.goal_radius_m * self._unit_circle)
-        gdepth = float(gcam[:, 2].mean())
-        dl.add(gcam, GOAL_BGR, gdepth)
-        dl.add(
-            view.floor_to_camera(goal + 0.6 * self.layout.goal_radius_m * self._unit_circle),
-            GOAL_INNER_BGR,
-            gdepth,
-        )
         groups = np.asarray(state.ped_group).reshape(-1)
-        for gid in np.unique(groups[groups >= 0]).tolist():
-            members = pos[groups == gid]
-            if members.shape[0] < 2:
-                continue
-            ring = (members[:, None, :] + GROUP_RING_M * self._unit_circle[None]).reshape(-1, 2)
-            hull = cv2.convexHull(ring.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-            hcam = view.floor_to_camera(hull)
-            colour = np.asarray(group_bgr(gid), float) * 0.55 + np.asarray(FLOOR_BGR) * 0.45
-            dl.add(hcam, tuple(colour.tolist()), float(hcam[:, 2].mean()))
-        if n:
-            shadows = view.floor_to_camera(
-                (pos[:, None, :] + 0.28 * self._unit_circle[None]).reshape(-1, 2)
-            ).reshape(n, -1, 3)
-            for i in range(n):
-                dl.add(shadows[i], SHADOW_BGR, float(shadows[i, 0, 2]))
 
-        # Boundary walls, panel by panel, each with its baseboard.
-        if self._panels.shape[0]:
-            facing = np.einsum("ij,ij->i", eye - self._panels[:, 0, :2], self._panel_normals) > 0
-            idx = np.flatnonzero(facing)
-            quads = view.to_camera(self._panels[idx].reshape(-1, 3)).reshape(-1, 4, 3)
-            bases = view.to_camera(self._baseboards[idx].reshape(-1, 3)).reshape(-1, 4, 3)
-            depth = quads[:, :, 2].mean(axis=1)
-            for j, k in enumerate(idx.tolist()):
-                if quads[j, :, 2].max() < p.near_m:
-                    continue
-                dl.add(quads[j], self._panel_bgr[k][0], float(depth[j]), ("panel", k))
-                dl.add(bases[j], BASEBOARD_BGR, float(depth[j]))
-
-        # Standing things, farthest first.
-        keys: list[tuple[float, int]] = []
-        if self._boxes:
-            bd = np.linalg.norm(self._box_centres - eye, axis=1)
-            keys += [(float(d), j) for j, d in enumerate(bd.tolist())]
-        if n:
-            pd = np.linalg.norm(pos - eye, axis=1)
-            keys += [(float(d), -1 - i) for i, d in enumerate(pd.tolist())]
-        keys.append((float(np.linalg.norm(goal - eye)), GOAL_KEY))
-        keys.sort(key=lambda k: -k[0])
+        # Floor decals: the goal disc, group discs (the authors' group region: centroid,
+        # largest member distance, plus a margin), shadows. They are batched before the walls
+        # (which never cover the hall's floor) and under everything standing.
         people = self._people(view, state) if n else None
-        colours = pedestrian_colours(np.asarray(state.ped_ids), groups) if n else []
-        faces = self._faces_view(view) if self._boxes else None
-        for _, k in keys:
-            if k == GOAL_KEY:
-                self._queue_goal_flag(dl, view, goal)
-            elif k >= 0:
-                self._queue_box(dl, view, k, faces)
-            elif people is not None:
-                i = -1 - k
-                if people[1][i]:
-                    c = colours[i]
-                    parts = people[0][i]
-                    depth = float(people[2][i])
-                    tag = ("ped", i)
-                    for (a, b), colour in zip(PERSON_SLICES, PERSON_COLOURS, strict=True):
-                        dl.add(parts[a:b], c[colour], depth, tag)
+        goal = self._goal
+        d_centre = [goal, goal]
+        d_radius = [self.layout.goal_radius_m, 0.6 * self.layout.goal_radius_m]
+        d_bgr = [GOAL_BGR, GOAL_INNER_BGR]
+        if (groups >= 0).any():
+            for gid in sorted(set(groups[groups >= 0].tolist())):
+                members = pos[groups == gid]
+                if members.shape[0] < 2:
+                    continue
+                c = members.mean(axis=0)
+                d_centre.append(c)
+                d_radius.append(float(np.hypot(*(members - c).T).max()) + GROUP_RING_M)
+                d_bgr.append(
+                    tuple(np.asarray(group_bgr(gid), float) * 0.55 + np.asarray(FLOOR_BGR) * 0.45)
+                )
+        centres = np.array(d_centre)
+        radii = np.array(d_radius)
+        dec_bgr = np.array(d_bgr, dtype=np.float64)
+        if people is not None and people["front"].any():
+            feet = pos[people["front"]]
+            centres = np.vstack([centres, feet])
+            radii = np.concatenate([radii, np.full(feet.shape[0], SHADOW_M)])
+            dec_bgr = np.vstack([dec_bgr, np.tile(SHADOW_BGR, (feet.shape[0], 1))])
+        nd = centres.shape[0]
+        d_cam = view.floor_to_camera(
+            (centres[:, None, :] + radii[:, None, None] * CIRCLE[None]).reshape(-1, 2)
+        ).reshape(nd, K_MAX, 3)
 
-        drawn = dl.draw(img, view, shade=haze_many)
-        info = RenderInfo(polygons=drawn.polygons)
-        ids = np.asarray(state.ped_ids).reshape(-1)
-        bbox = drawn.bbox_px
-        for tag, box in bbox.items():
-            kind, j = tag
-            if kind == "ped":
-                info.pedestrians.append(int(ids[j]))
-                info.ped_bbox_px[int(ids[j])] = box
-                info.ped_shirt_bgr[int(ids[j])] = haze(colours[j]["shirt"], float(people[2][j]))
-            elif kind == "box":
-                info.boxes.append(self._boxes[j].id)
-            elif kind == "panel":
-                info.panels += 1
-            elif kind == "goal":
-                info.goal_visible = True
+        # Walls and everything standing: one batch.
+        st = self._static
+        s_cam = view.to_camera(st.pts.reshape(-1, 3)).reshape(st.pts.shape)
+        s_ok = np.einsum("ij,ij->i", eye[:2] - st.pts[:, 0, :2], st.normal) > 0
+        s_ok |= eye[2] > st.top_m
+        box_key = np.hypot(*(self._box_centres - eye[:2]).T) if len(self._box_ids) else None
+        s_key = np.full(st.owner.shape[0], WALL_KEY)
+        if box_key is not None:
+            s_key = np.where(st.owner >= 0, box_key[np.maximum(st.owner, 0)], WALL_KEY)
+        cams = [d_cam, s_cam]
+        lens = [np.full(nd, K_MAX), st.lens]
+        keys = [np.full(nd, WALL_KEY + 1.0), s_key]
+        subs = [np.arange(nd), st.sub]
+        bgrs = [dec_bgr, st.bgr]
+        tags = [np.full(nd, TAG_NONE), st.tag]
+        tag_ids = [np.zeros(nd, dtype=np.intp), st.owner]
+        oks = [np.ones(nd, dtype=bool), s_ok]
+        convex = [np.ones(nd, dtype=bool), st.convex]
+        depths = [np.full(nd, np.nan), np.full(st.owner.shape[0], np.nan)]
+        clips = [np.ones(nd, dtype=bool), np.ones(st.owner.shape[0], dtype=bool)]
+        if people is not None:
+            m = people["parts"].shape[0] * people["parts"].shape[1]
+            cams.append(people["parts"].reshape(m, K_MAX, 3))
+            lens.append(np.tile(PERSON_LENS, n))
+            keys.append(np.repeat(np.hypot(*(pos - eye[:2]).T), len(PERSON_LENS)))
+            subs.append(np.tile(np.arange(len(PERSON_LENS)), n))
+            bgrs.append(people["bgr"].reshape(m, 3))
+            tags.append(np.full(m, TAG_PED))
+            tag_ids.append(np.repeat(np.arange(n), len(PERSON_LENS)))
+            ped_ok = np.repeat(people["front"][:, None], len(PERSON_LENS), axis=1)
+            ped_ok[:, HAIR_PART] &= people["depth"] < DETAIL_M  # far heads: skin only
+            oks.append(ped_ok.ravel())
+            convex.append(np.ones(m, dtype=bool))
+            depths.append(np.repeat(people["depth"], len(PERSON_LENS)))
+            clips.append(np.ones(m, dtype=bool))
+        flag = self._flag(view)
+        if flag is not None:
+            cams.append(flag)
+            lens.append(FLAG_LENS)
+            keys.append(np.full(2, float(np.hypot(*(goal - eye[:2])))))
+            subs.append(np.arange(2))
+            bgrs.append(np.array([POLE_BGR, GOAL_BGR], dtype=np.float64))
+            tags.append(np.full(2, TAG_GOAL))
+            tag_ids.append(np.zeros(2, dtype=np.intp))
+            oks.append(np.ones(2, dtype=bool))
+            convex.append(np.ones(2, dtype=bool))
+            depths.append(np.full(2, np.nan))
+            clips.append(np.ones(2, dtype=bool))
+        info = RenderInfo()
+        drawn = self._fill_batch(
+            img,
+            view,
+            np.concatenate(cams),
+            np.concatenate(lens),
+            np.concatenate(keys),
+            np.concatenate(subs),
+            np.concatenate(bgrs),
+            np.concatenate(oks),
+            np.concatenate(convex),
+            np.concatenate(depths),
+            np.concatenate(clips),
+        )
+        tag = np.concatenate(tags)[drawn]
+        tid = np.concatenate(tag_ids)[drawn]
+        info.polygons = int(drawn.shape[0])
+        info.panels = int((tag == TAG_PANEL).sum())
+        info.boxes = sorted(self._box_ids[j] for j in set(tid[tag == TAG_BOX].tolist()))
+        info.goal_visible = bool((tag == TAG_GOAL).any())
+        if people is not None:
+            ids = np.asarray(state.ped_ids).reshape(-1)
+            seen: set[int] = set()
+            for i in tid[tag == TAG_PED].tolist():  # drawing order: farthest first
+                if i in seen:
+                    continue
+                seen.add(i)
+                pid = int(ids[i])
+                info.pedestrians.append(pid)
+                info.ped_bbox_px[pid] = people["bbox"][i]
+                info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
         return img, info
 
-    def _queue_box(self, dl: DisplayList, view: CameraView, j: int, faces: _FacesView) -> None:
-        """A box's front faces and (seen from above) its top, in camera coordinates."""
-        box = self._boxes[j]
-        tag = ("box", j)
-        for f in self._box_faces[j]:
-            if faces.facing[f]:
-                dl.add(faces.cam[f], self._face_bgr[f], faces.depth[f], tag)
-        if view.eye_m[2] > box.height_m:
-            m = box.base.shape[0]
-            s = self._box_start[j] + m
-            top = faces.box_cam[s : s + m]
-            dl.add(top, box.top_bgr, float(top[:, 2].mean()), tag, box.convex)
-
-    def _faces_view(self, view: CameraView) -> _FacesView:
-        cam = view.to_camera(self._face_pts.reshape(-1, 3)).reshape(-1, 4, 3)
-        facing = (
-            np.einsum("ij,ij->i", view.eye_m[:2] - self._face_pts[:, 0, :2], self._face_normals) > 0
+    def _fill_batch(
+        self,
+        img: np.ndarray,
+        view: CameraView,
+        cam: np.ndarray,
+        lens: np.ndarray,
+        key: np.ndarray,
+        sub: np.ndarray,
+        bgr: np.ndarray,
+        ok: np.ndarray,
+        convex: np.ndarray,
+        depth: np.ndarray,
+        clip: np.ndarray,
+    ) -> np.ndarray:
+        """Fill padded camera-space polygons (T, K, 3) in painter's order (key descending,
+        then sub ascending), skipping back faces (~ok), polygons wholly behind the near plane
+        and those off the image; shaded at `depth` (NaN: their mean vertex depth). Polygons
+        crossing the near plane are clipped, or dropped where `clip` is false (thin details
+        beside the camera). Returns the indices filled, in order."""
+        p = self.params
+        near = p.near_m
+        z = cam[:, :, 2]
+        behind = z < near
+        crossing = behind.any(axis=1)
+        ok = ok & ~behind.all(axis=1) & ~(crossing & ~clip)
+        f = p.focal_px
+        inv = 1.0 / np.maximum(z, near)
+        u = p.cx_px + f * cam[:, :, 0] * inv
+        v = p.cy_px + f * cam[:, :, 1] * inv
+        off = (
+            (u.max(axis=1) < 0)
+            | (u.min(axis=1) > p.width_px)
+            | (v.max(axis=1) < 0)
+            | (v.min(axis=1) > p.height_px)
         )
-        return _FacesView(
-            cam=cam,
-            facing=facing.tolist(),
-            depth=cam[:, :, 2].mean(axis=1).tolist(),
-            box_cam=view.to_camera(self._box_pts),
-        )
+        ok &= crossing | ~off
+        order = np.lexsort((sub, -key))
+        order = order[ok[order]]
+        pts = np.empty((*u.shape, 2), dtype=np.int32)
+        pts[:, :, 0] = np.clip(u * 16.0, -(2**26), 2**26)
+        pts[:, :, 1] = np.clip(v * 16.0, -(2**26), 2**26)
+        depth = np.where(np.isnan(depth), np.maximum(z, 0.0).mean(axis=1), depth)
+        colours = np.clip(haze_many(bgr, depth), 0, 255).astype(np.int32).tolist()
+        crossing_l, convex_l, lens_l = crossing.tolist(), convex.tolist(), lens.tolist()
+        fill_convex, fill = cv2.fillConvexPoly, cv2.fillPoly
+        skipped: list[int] = []
+        for i in order.tolist():
+            if crossing_l[i]:
+                clipped = clip_polygon_near(cam[i, : lens_l[i]], near)
+                if clipped.shape[0] < 3:
+                    skipped.append(i)
+                    continue
+                uv = view.project(clipped)
+                if (
+                    uv[:, 0].max() < 0
+                    or uv[:, 0].min() > p.width_px
+                    or uv[:, 1].max() < 0
+                    or uv[:, 1].min() > p.height_px
+                ):
+                    skipped.append(i)
+                    continue
+                poly = np.clip(uv * 16.0, -(2**26), 2**26).astype(np.int32)
+            else:
+                poly = pts[i, : lens_l[i]]
+            if convex_l[i]:
+                fill_convex(img, poly, colours[i], cv2.LINE_8, 4)
+            else:
+                fill(img, [poly], colours[i], cv2.LINE_8, 4)
+        if skipped:
+            order = order[~np.isin(order, skipped)]
+        return order
 
-    def _people(
-        self, view: CameraView, state: WorldState
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """All pedestrians' body polygons at once: (N, K, 3) camera points, a (N,) mask of
-        those entirely beyond the near plane, and their depths (N,)."""
+    def _people(self, view: CameraView, state: WorldState) -> dict[str, np.ndarray | list]:
+        """All pedestrians' body parts at once: "parts" (N, 5, K, 3) camera points, "front"
+        (N,) those entirely beyond the near plane, "depth" (N,), "bgr" (N, 5, 3) base colours,
+        "bbox" image boxes (u0, v0, u1, v1) (meaningless where not in front)."""
         p = self.params
         pitch = math.radians(p.pitch_down_deg)
         pos = np.asarray(state.ped_pos_m, dtype=np.float64).reshape(-1, 2)
@@ -457,78 +563,49 @@ class Scene:
         ids = np.asarray(state.ped_ids, dtype=np.float64).reshape(-1)
         phase = 2.0 * math.pi * speed * state.t_s / STRIDE_M + 1.7 * ids
         swing = 0.13 * across * np.sin(phase) * np.minimum(speed / 0.8, 1.0)
-        t = PERSON_TEMPLATE
-        lat = t[None, :, 0] * scale[:, None]
-        lat[:, SWING_PLUS] += swing[:, None]
-        lat[:, SWING_MINUS] -= swing[:, None]
-        out = np.empty((n, t.shape[0], 3))
-        out[:, :, 0] = c0[:, None, 0] + lat
-        out[:, :, 1] = c0[:, None, 1] - t[None, :, 1] * math.cos(pitch)
-        out[:, :, 2] = c0[:, None, 2] - t[None, :, 1] * math.sin(pitch)
-        return out, front, c0[:, 2]
+        t = PERSON_PARTS
+        lat = t[None, :, :, 0] * scale[:, None, None]
+        lat[:, SWING_PLUS[0], SWING_PLUS[1]] += swing[:, None]
+        lat[:, SWING_MINUS[0], SWING_MINUS[1]] -= swing[:, None]
+        out = np.empty((n, *t.shape[:2], 3))
+        out[..., 0] = c0[:, None, None, 0] + lat
+        out[..., 1] = c0[:, None, None, 1] - t[None, :, :, 1] * math.cos(pitch)
+        out[..., 2] = c0[:, None, None, 2] - t[None, :, :, 1] * math.sin(pitch)
+        f = p.focal_px
+        flat = out.reshape(n, -1, 3)
+        zz = np.maximum(flat[:, :, 2], p.near_m)
+        u = p.cx_px + f * flat[:, :, 0] / zz
+        v = p.cy_px + f * flat[:, :, 1] / zz
+        boxes = np.stack([u.min(1), v.min(1), u.max(1), v.max(1)], 1).astype(int).tolist()
+        ck = (
+            tuple(np.asarray(state.ped_ids).tolist()),
+            tuple(np.asarray(state.ped_group).tolist()),
+        )
+        bgr = self._bgr_cache.get(ck)
+        if bgr is None:
+            palette = pedestrian_colours_cached(*ck)
+            bgr = np.array([[c[k] for k in PERSON_COLOURS] for c in palette], dtype=np.float64)
+            if len(self._bgr_cache) > 64:
+                self._bgr_cache.clear()
+            self._bgr_cache[ck] = bgr
+        return {
+            "parts": out,
+            "front": front,
+            "depth": c0[:, 2],
+            "bgr": bgr,
+            "bbox": [tuple(b) for b in boxes],
+        }
 
-    def _queue_goal_flag(self, dl: DisplayList, view: CameraView, goal: np.ndarray) -> None:
+    def _flag(self, view: CameraView) -> np.ndarray | None:
+        """The goal flag's pole and cloth (2, K, 3) in camera coordinates, or None if the
+        flag is not wholly beyond the near plane."""
         p = self.params
         pitch = math.radians(p.pitch_down_deg)
-        c0 = view.floor_to_camera(goal[None])[0]
+        c0 = view.floor_to_camera(self._goal[None])[0]
         if c0[2] - 2.2 * math.sin(pitch) < p.near_m + 0.05:
-            return
-        for shape, colour in ((FLAG_POLE, POLE_BGR), (FLAG_CLOTH, GOAL_BGR)):
-            cam = np.empty((shape.shape[0], 3))
-            cam[:, 0] = c0[0] + shape[:, 0]
-            cam[:, 1] = c0[1] - shape[:, 1] * math.cos(pitch)
-            cam[:, 2] = c0[2] - shape[:, 1] * math.sin(pitch)
-            dl.add(cam, colour, float(c0[2]), ("goal", 0))
-
-
-def haze_many(bgr: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
-    """Vectorised `haze`: (P, 3) base colours at (P,) depths -> drawn colours."""
-    k = HAZE_MAX * (1.0 - np.exp(-np.maximum(depth_m, 0.0) / HAZE_SCALE_M))
-    return bgr * (1.0 - k[:, None]) + HAZE_BGR[None, :] * k[:, None]
-
-
-def _person_parts() -> tuple[np.ndarray, list[tuple[int, int]], list[str]]:
-    """A standing person seen from the front, in (lateral_m, height_m) billboard coordinates:
-    the template points, each part's slice, each part's colour name."""
-    a = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)
-    head = np.stack([HEAD_RADIUS_M * np.cos(a), HEAD_CENTRE_M + HEAD_RADIUS_M * np.sin(a)], 1)
-    ha = np.linspace(-0.15, math.pi + 0.15, 8)
-    r = HEAD_RADIUS_M * 1.04
-    hair = np.stack([r * np.cos(ha), HEAD_CENTRE_M + 0.01 + r * np.sin(ha)], 1)
-    parts = [
-        ("trousers", np.array([[-0.15, 0.0], [-0.03, 0.0], [-0.02, 0.88], [-0.16, 0.88]])),
-        ("trousers", np.array([[0.03, 0.0], [0.15, 0.0], [0.16, 0.88], [0.02, 0.88]])),
-        (
-            "shirt",
-            np.array(
-                [
-                    [-0.17, 0.84],
-                    [0.17, 0.84],
-                    [0.22, 1.36],
-                    [0.16, 1.47],
-                    [-0.16, 1.47],
-                    [-0.22, 1.36],
-                ]
-            ),
-        ),
-        ("skin", np.array([[-0.04, 1.44], [0.04, 1.44], [0.04, 1.54], [-0.04, 1.54]])),
-        ("skin", head),
-        ("hair", hair),
-    ]
-    pts, slices, names, s = [], [], [], 0
-    for name, arr in parts:
-        pts.append(arr)
-        slices.append((s, s + arr.shape[0]))
-        names.append(name)
-        s += arr.shape[0]
-    return np.vstack(pts), slices, names
-
-
-PERSON_TEMPLATE, PERSON_SLICES, PERSON_COLOURS = _person_parts()
-PERSON_TOP_M = HEAD_CENTRE_M + HEAD_RADIUS_M + 0.02
-SWING_PLUS = [0, 1]
-"""Template indices of the left foot (swings +) and the right foot (swings -)."""
-SWING_MINUS = [4, 5]
-FLAG_POLE = np.array([[-0.03, 0.0], [0.03, 0.0], [0.03, 2.1], [-0.03, 2.1]])
-FLAG_CLOTH = np.array([[0.03, 2.1], [0.6, 1.9], [0.03, 1.7]])
-GOAL_KEY = 1 << 30
+            return None
+        out = np.empty((*FLAG.shape[:2], 3))
+        out[..., 0] = c0[0] + FLAG[..., 0]
+        out[..., 1] = c0[1] - FLAG[..., 1] * math.cos(pitch)
+        out[..., 2] = c0[2] - FLAG[..., 1] * math.sin(pitch)
+        return out
