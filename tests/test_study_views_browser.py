@@ -201,3 +201,34 @@ def test_break_and_done(page):
     page.wait_for_function("window.submitted.length === 1")
     render(page, "renderDone", {"id": "done", "kind": "done"})
     assert "Thank you" in page.inner_text("h1")
+
+
+def test_post_step_maps_kinds_to_endpoints_and_surfaces_errors(page):
+    calls = []
+
+    def api(route):
+        req = route.request
+        calls.append((req.method, req.url.removeprefix(ORIGIN), req.post_data))
+        if req.url.endswith("/questionnaire"):
+            body = {"detail": [{"loc": ["body", "answers", "x"], "msg": "must be 1-7"}]}
+            return route.fulfill(status=422, body=json.dumps(body), content_type="application/json")
+        return route.fulfill(
+            body=json.dumps({"step": {"kind": "done"}}), content_type="application/json"
+        )
+
+    page.route(f"{ORIGIN}/api/**", api)
+    got = page.evaluate("""async () => {
+        const s = window.study;
+        const kinds = ["consent", "questionnaire", "ranking", "break", "trial", "done"]
+            .map(k => s.endpointFor(k));
+        const ok = await s.postStep("t/k", {kind: "break"}, {});
+        let err = null;
+        try { await s.postStep("tok", {kind: "questionnaire"}, {answers: {x: 9}}); }
+        catch (e) { err = {status: e.status, detail: e.detail}; }
+        return {kinds, ok, err};
+    }""")
+    assert got["kinds"] == ["consent", "questionnaire", "ranking", "resume", None, None]
+    assert got["ok"] == {"step": {"kind": "done"}}
+    assert got["err"]["status"] == 422 and got["err"]["detail"][0]["loc"][-1] == "x"
+    assert calls[0][:2] == ("POST", "/api/p/t%2Fk/resume")  # the token is escaped
+    assert json.loads(calls[1][2]) == {"answers": {"x": 9}}
