@@ -1,7 +1,7 @@
 """Test data for the results/export tests: participants walked through the whole protocol.
 
 The walk goes through the study's service layer (the same functions the participant API and the
-live session call) and records a few real ticks per trial through DbTrialStore, so exports and
+live session call) and records a few ticks per trial as DbTrialStore's rows, so exports and
 replays read what a live session would have written.
 """
 
@@ -58,52 +58,60 @@ def metrics_for(condition: str, rng: random.Random) -> dict:
     }
 
 
-def complete_participant(sessions, store, token: str, seed: int, ticks: int = 6) -> None:
-    """Walk the participant with `token` to the end of the protocol."""
-    from server.db.models import Participant
+def complete_participant(sessions, token: str, seed: int, ticks: int = 6) -> None:
+    """Walk the participant with `token` through every step of their plan, in one transaction;
+    ticks and events are written with DbTrialStore's own row functions (sample_row, event_key).
+    """
+    from server.db.models import Event, Participant, Sample, Trial
     from server.study import protocol, service
+    from server.study.store import event_key, sample_row
 
     rng = random.Random(seed)
-    for _ in range(200):
-        with sessions() as db:
-            p = db.scalar(select(Participant).where(Participant.token == token))
-            st = service.compute_state(db, p)
-            step = st.step
-            if isinstance(step, protocol.DoneStep) or step is None:
-                return
+    with sessions() as db:
+        p = db.scalar(select(Participant).where(Participant.token == token))
+        for step in service.participant_plan(p):
             if isinstance(step, protocol.ConsentStep):
                 service.give_consent(db, p, None)
-                db.commit()
-                continue
-            if isinstance(step, protocol.TrialSlot):
-                uid = st.trial.uid
-                service.start_trial(db, uid)
-                db.commit()
+                db.flush()
+            elif isinstance(step, protocol.TrialSlot):
+                t = db.scalar(
+                    select(Trial).where(
+                        Trial.participant_id == p.id,
+                        Trial.phase == step.phase,
+                        Trial.index == step.index,
+                    )
+                )
+                service.start_trial(db, t.uid)
+                db.execute(
+                    Sample.__table__.insert(), [sample_row(t.id, tick(i)) for i in range(ticks)]
+                )
+                for e in (TrialEvent(0.0, "start"), TrialEvent(0.05, "goal", {"r": 1})):
+                    db.add(
+                        Event(
+                            trial_id=t.id,
+                            t_s=e.t_s,
+                            kind=e.kind,
+                            detail=e.detail,
+                            dedup_key=event_key(e),
+                        )
+                    )
+                service.finish_trial(db, t.uid, metrics_for(step.condition, rng))
             elif isinstance(step, protocol.QuestionnaireStep):
                 effect = CONDITION_EFFECT[step.condition]
                 answers = {
                     i.id: max(1, min(7, round(7 - effect + rng.uniform(-1, 1)))) for i in step.items
                 }
                 service.submit_questionnaire(db, p, step.id, secrets.token_hex(6), answers)
-                db.commit()
-                continue
             elif isinstance(step, protocol.SkillConfidenceStep):
                 answers = {step.item.id: rng.randint(3, 7)}
                 service.submit_questionnaire(db, p, step.id, secrets.token_hex(6), answers)
-                db.commit()
-                continue
             elif isinstance(step, protocol.RankingStep):
                 order = sorted(
                     step.conditions, key=lambda c: CONDITION_EFFECT[c] + rng.uniform(-0.6, 0.6)
                 )
                 service.submit_ranking(db, p, step.id, secrets.token_hex(6), order)
-                db.commit()
-                continue
-        # a trial: record ticks and events as the live session does, then finish it
-        store.append_samples(uid, [tick(i) for i in range(ticks)])
-        store.append_events(uid, [TrialEvent(0.0, "start"), TrialEvent(0.05, "goal", {"r": 1})])
-        store.finish_trial_sync(uid, metrics_for(step.condition, rng))
-    raise AssertionError("protocol did not finish")
+        db.commit()
+        assert p.status == "completed", p.status
 
 
 def make_study(sessions, name: str | None = None) -> int:
@@ -122,7 +130,7 @@ def make_study(sessions, name: str | None = None) -> int:
         return s.id
 
 
-def populate(sessions, store, study_id: int, n: int, seed: int = 1) -> list[str]:
+def populate(sessions, study_id: int, n: int, seed: int = 1) -> list[str]:
     """Enrol `n` participants and walk each through the whole protocol; their tokens."""
     from server.db.models import Study
     from server.study import service
@@ -133,19 +141,19 @@ def populate(sessions, store, study_id: int, n: int, seed: int = 1) -> list[str]
             p = service.enrol(db, db.get(Study, study_id))
             db.commit()
             tokens.append(p.token)
-        complete_participant(sessions, store, tokens[-1], seed * 1000 + k)
+        complete_participant(sessions, tokens[-1], seed * 1000 + k)
     return tokens
 
 
 _POPULATED: dict[str, tuple[int, str, list[str]]] = {}
 
 
-def populated_study(db_url: str, sessions, store, n: int = 3) -> tuple[int, str, list[str]]:
+def populated_study(db_url: str, sessions, n: int = 3) -> tuple[int, str, list[str]]:
     """(study id, name, tokens) of one study per database with `n` complete participants,
     built once per test session (shared by the export and results tests)."""
     if db_url not in _POPULATED:
         sid = make_study(sessions)
-        tokens = populate(sessions, store, sid, n)
+        tokens = populate(sessions, sid, n)
         from server.db.models import Study
 
         with sessions() as db:

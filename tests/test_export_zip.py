@@ -27,9 +27,9 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def exported(db_url, sessions, store, tmp_path_factory):
+def exported(db_url, sessions, tmp_path_factory):
     """(study name, zip path, export summary, study id) of the shared populated study."""
-    sid, name, _ = populated_study(db_url, sessions, store)
+    sid, name, _ = populated_study(db_url, sessions)
     path = tmp_path_factory.mktemp("export") / "study.zip"
     with sessions() as db:
         summary = ex.export_study(db, name, path, actor="test:export")
@@ -158,15 +158,13 @@ def test_numeric_metrics_keep_only_finite_numbers():
     assert numeric_metrics(None) == {}
 
 
-def test_withdrawn_participants_and_invalidated_trials_leave_the_analysis(db_url, sessions, store):
+def test_withdrawn_participants_and_invalidated_trials_leave_the_analysis(sessions):
     from dashboard_data import make_study, populate
 
     from server.study import service
 
-    if db_url.startswith("postgresql"):
-        pytest.skip("same queries as on SQLite; keeps the suite fast")
     sid = make_study(sessions)
-    tokens = populate(sessions, store, sid, 2, seed=7)
+    tokens = populate(sessions, sid, 2, seed=7)
     with sessions() as db:
         name = db.get(Study, sid).name
         before = study_data(db, name)
