@@ -145,6 +145,29 @@ class DistanceField:
         out = self._interp(self._stacked, points)
         return out[:, 0], out[:, 1:3]
 
+    def at(self, x_m: float, y_m: float) -> tuple[float, float, float]:
+        """(distance, grad_x, grad_y) at one point, in plain Python (cheaper than numpy for a
+        single point)."""
+        lim_x, lim_y, nx = self._limits
+        inv = 1.0 / self.cell_m
+        gx = min(max((x_m - self.origin_xy_m[0]) * inv, 0.0), lim_x)
+        gy = min(max((y_m - self.origin_xy_m[1]) * inv, 0.0), lim_y)
+        ix, iy = int(gx), int(gy)
+        fx, fy = gx - ix, gy - iy
+        k = iy * nx + ix
+        st = self._stacked
+        a, b, c, e = (
+            st[k].tolist(),
+            st[k + 1].tolist(),
+            st[k + nx].tolist(),
+            st[k + nx + 1].tolist(),
+        )
+        out = []
+        for q in range(3):
+            top = a[q] + (b[q] - a[q]) * fx
+            out.append(top + (c[q] + (e[q] - c[q]) * fx - top) * fy)
+        return out[0], out[1], out[2]
+
     def segment_clearance_m(
         self, a_xy: np.ndarray, b_xy: np.ndarray, step_m: float = 0.05
     ) -> float:

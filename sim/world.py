@@ -125,11 +125,10 @@ class World:
         """The robot's step velocity, its approach to walls and tables capped so that it
         sinks at most ROBOT_CONTACT_DEPTH_M into them (pymunk then reports the contact and
         pushes back; setting velocities every step would otherwise let the base press in)."""
-        d, g = self._sdf.distance_and_gradient(np.array([[x, y]]))
-        clearance = float(d[0]) - self.limits.radius_m
+        d, gx, gy = self._sdf.at(x, y)
+        clearance = d - self.limits.radius_m
         if clearance > 0.1:
             return vx, vy
-        gx, gy = float(g[0, 0]), float(g[0, 1])
         norm = math.hypot(gx, gy)
         if norm < 1e-9:
             return vx, vy
@@ -142,13 +141,14 @@ class World:
         return vx, vy
 
     def _robot_contacts(self) -> list[tuple[str, str]]:
-        """Pymunk's arbiters of the robot, plus everything within CONTACT_TOLERANCE_M of it."""
-        found = set(self.physics.robot_contacts())
+        """Everything within CONTACT_TOLERANCE_M of the robot, plus pymunk's arbiters of it
+        (asked only when something is that close)."""
+        found: set[tuple[str, str]] = set()
         x, y, _ = self._pose
         r = self.limits.radius_m
-        xy = np.array([[x, y]])
-        if float(self._sdf.distance_m(xy)[0]) - r <= CONTACT_TOLERANCE_M + 0.02:
-            edge_d = segments_distance(xy, self._edges)[0]
+        if self._sdf.at(x, y)[0] - r <= CONTACT_TOLERANCE_M + 0.02:
+            found |= set(self.physics.robot_contacts())
+            edge_d = segments_distance(np.array([[x, y]]), self._edges)[0]
             per = np.minimum.reduceat(edge_d, self._edge_start) - r
             found |= {
                 ("obstacle", self._obstacle_ids[k])
@@ -157,24 +157,28 @@ class World:
         if self.crowd.n:
             gap = np.hypot(self._ped_pos[:, 0] - x, self._ped_pos[:, 1] - y)
             gap -= self.crowd.radius_m + r
-            found |= {
-                ("pedestrian", str(int(k))) for k in np.nonzero(gap <= CONTACT_TOLERANCE_M)[0]
-            }
+            touching = np.nonzero(gap <= CONTACT_TOLERANCE_M)[0]
+            if touching.shape[0]:
+                found |= set(self.physics.robot_contacts())
+                found |= {("pedestrian", str(int(k))) for k in touching}
         return sorted(found)
 
     def _keep_out_of_obstacles(self, pos: np.ndarray, vel: np.ndarray) -> None:
         """Project pedestrians that pymunk let sink into a wall or table (pushed by others;
         pymunk allows a few millimetres of overlap) back onto its surface, in place."""
-        depth = self.crowd.radius_m + _SDF_MARGIN_M - self._sdf.distance_m(pos)
+        d, grad = self._sdf.distance_and_gradient(pos)
+        self.crowd.cache_distances(pos, d, grad)
+        depth = self.crowd.radius_m + _SDF_MARGIN_M - d
         bad = np.nonzero(depth > 0.0)[0]
         if bad.shape[0] == 0:
             return
-        _, grad = self._sdf.distance_and_gradient(pos[bad])
+        grad = grad[bad]
         normal = grad / np.maximum(np.linalg.norm(grad, axis=1), 1e-9)[:, None]
         pos[bad] += depth[bad][:, None] * normal
         vn = np.sum(vel[bad] * normal, axis=1)
         vel[bad] -= np.minimum(vn, 0.0)[:, None] * normal
         self.physics.move_pedestrians(bad, pos[bad], vel[bad])
+        self.crowd.cache_distances(pos, *self._sdf.distance_and_gradient(pos))
 
     @property
     def state(self) -> WorldState:

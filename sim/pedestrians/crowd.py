@@ -68,6 +68,12 @@ class Crowd:
         self._agent_pos = np.zeros((n + 1, 2))
         self._agent_vel = np.zeros((n + 1, 2))
         self._agent_radius = np.append(self.radius_m, robot_radius_m)
+        self._sdf_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def cache_distances(self, pos_m: np.ndarray, d_m: np.ndarray, grad: np.ndarray) -> None:
+        """Offer the distance field at `pos_m` for the next `velocities(pos_m, ...)` call (used
+        when the caller already looked them up; matched by array identity)."""
+        self._sdf_cache = (pos_m, d_m, grad)
 
     def targets(self) -> np.ndarray:
         """The current waypoint of every pedestrian, (N, 2) m."""
@@ -116,7 +122,12 @@ class Crowd:
         n = self.n
         target = self._advance(pos_m)
         f, direction = desired_force(pos_m, vel_mps, target, self.desired_speed_mps, p)
-        d_m, grad = self.sdf.distance_and_gradient(pos_m)
+        cached = self._sdf_cache
+        if cached is not None and cached[0] is pos_m:
+            d_m, grad = cached[1], cached[2]
+        else:
+            d_m, grad = self.sdf.distance_and_gradient(pos_m)
+        self._sdf_cache = None
         clearance = d_m - self.radius_m
         f += obstacle_force(clearance, grad, p)
         ap = self._agent_pos
