@@ -232,3 +232,22 @@ def test_post_step_maps_kinds_to_endpoints_and_surfaces_errors(page):
     assert got["err"]["status"] == 422 and got["err"]["detail"][0]["loc"][-1] == "x"
     assert calls[0][:2] == ("POST", "/api/p/t%2Fk/resume")  # the token is escaped
     assert json.loads(calls[1][2]) == {"answers": {"x": 9}}
+
+
+def test_live_region_is_visually_hidden_and_missing_answers_marked(page):
+    render(page, "renderRanking", RANKING)
+    box = page.locator("[aria-live=polite]").bounding_box()
+    assert box is None or (box["width"] <= 1 and box["height"] <= 1)
+    step = {
+        "id": "questionnaire:0",
+        "kind": "questionnaire",
+        "form": "post_block",
+        "block": 0,
+        "condition": None,
+        "items": ITEMS,
+    }
+    render(page, "renderQuestionnaire", step)
+    page.get_by_role("radio", name="2").first.check()
+    page.get_by_role("button", name="Continue").click()
+    assert page.locator("fieldset.missing").count() == 1
+    assert page.locator("fieldset[aria-invalid=true] legend").inner_text() == "Easy?"

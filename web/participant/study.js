@@ -66,7 +66,37 @@ function errorText(err) {
   return err?.message || "Something went wrong; please try again.";
 }
 
+// The views' own minimal styles (the page's stylesheet may refine them).
+const STYLES = `
+.visually-hidden { position: absolute !important; width: 1px; height: 1px; overflow: hidden;
+  clip: rect(0 0 0 0); clip-path: inset(50%); white-space: nowrap; }
+.study-step { max-width: 48rem; margin: 0 auto; line-height: 1.5; }
+.study-error:not(:empty) { color: #b00020; font-weight: 600; }
+fieldset.likert { border: 1px solid #999; border-radius: 6px; margin: 0 0 1rem; padding: .5rem 1rem; }
+fieldset.likert.missing { border-color: #b00020; }
+fieldset.likert legend { font-weight: 600; padding: 0 .25rem; }
+.likert-scale { display: flex; flex-wrap: wrap; align-items: center; gap: .25rem .75rem; }
+.likert-option { display: inline-flex; align-items: center; gap: .25rem; }
+.likert-option input { width: 1.25rem; height: 1.25rem; }
+.ranking-list { padding-left: 0; list-style: none; }
+.ranking-item { display: flex; align-items: center; gap: .5rem; padding: .5rem; margin: .25rem 0;
+  border: 1px solid #999; border-radius: 6px; background: #fff; color: #111; cursor: grab; }
+.ranking-item:focus { outline: 3px solid #1a73e8; outline-offset: 2px; }
+.ranking-item.dragging { opacity: .5; }
+.ranking-label { flex: 1; }
+.ranking-place { min-width: 2ch; font-weight: 600; }
+`;
+
+function ensureStyles() {
+  if (document.getElementById("study-view-styles")) return;
+  const style = document.createElement("style");
+  style.id = "study-view-styles";
+  style.textContent = STYLES;
+  document.head.append(style);
+}
+
 function shell(container, title) {
+  ensureStyles();
   container.replaceChildren();
   const section = el("section", { class: "study-step", "aria-labelledby": "study-step-title" });
   section.append(el("h1", { id: "study-step-title", tabindex: "-1", text: title }));
@@ -132,7 +162,6 @@ export function renderQuestionnaire(container, step, submit) {
     const fs = el("fieldset", { class: "likert", id: `fs-${item.id}` });
     fs.append(el("legend", { text: item.text }));
     const scale = el("div", { class: "likert-scale" });
-    scale.append(el("span", { class: "likert-anchor", "aria-hidden": "true", text: item.low_label }));
     for (let v = item.scale_min; v <= item.scale_max; v++) {
       const id = `${name}-${v}`;
       let label = String(v);
@@ -147,7 +176,6 @@ export function renderQuestionnaire(container, step, submit) {
         ),
       );
     }
-    scale.append(el("span", { class: "likert-anchor", "aria-hidden": "true", text: item.high_label }));
     fs.append(scale);
     form.append(fs);
     groups.push({ item, name, fs });
