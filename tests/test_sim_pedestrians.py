@@ -137,3 +137,43 @@ def test_groups_stay_together_and_everyone_keeps_walking():
                 assert np.percentile(v, 95) < 2.5, where
                 assert max(v) < 3.0, where
             assert np.mean(speeds) > 0.5, f"{layout}/{scenario}: the crowd stalled"
+
+
+def test_tree_and_all_pairs_neighbours_give_the_same_social_force():
+    from sim.pedestrians.forces import social_force
+    from sim.pedestrians.neighbours import NeighbourFinder, pairs_within
+
+    rng = np.random.default_rng(0)
+    pos = rng.uniform([0, 0], [20, 12], size=(120, 2))
+    vel = rng.normal(0, 0.8, size=(120, 2))
+    radius = rng.uniform(0.25, 0.32, size=120)
+    weight = np.ones(120)
+    p = SocialForceParams()
+    dense = NeighbourFinder(60, p.neighbour_cutoff_m).pairs(pos[:60])  # all pairs
+    tree = pairs_within(pos[:60], p.neighbour_cutoff_m)
+    assert len(tree[0]) < len(dense[0])
+    a = social_force(pos[:60], vel[:60], weight[:60], 59, p, dense, radius[:60])
+    b = social_force(pos[:60], vel[:60], weight[:60], 59, p, tree, radius[:60])
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    # the pairwise evaluation equals the textbook per-agent loop
+    i = 3
+    f = np.zeros(2)
+    for j in range(60):
+        if j == i:
+            continue
+        diff = pos[j] - pos[i]
+        d = np.linalg.norm(diff)
+        if d >= p.neighbour_cutoff_m:
+            continue
+        e = diff / d
+        inter = p.lambda_ * (vel[i] - vel[j]) + e
+        t = inter / np.linalg.norm(inter)
+        theta = np.arctan2(t[0] * e[1] - t[1] * e[0], t @ e)
+        b_ = p.gamma * np.linalg.norm(inter)
+        dd = d - radius[i] - radius[j]
+        fv = -np.exp(-dd / b_ - (p.n_prime * b_ * theta) ** 2)
+        fa = -(1.0 if theta > 0 else -1.0) * np.exp(-dd / b_ - (p.n * b_ * theta) ** 2)
+        f += p.force_factor_social * (fv * t + fa * np.array([-t[1], t[0]]))
+        gap = max(dd, 0.0)
+        f -= p.force_factor_body * np.exp(-gap / p.force_sigma_body_m) * e
+    np.testing.assert_allclose(a[i], f, atol=1e-12)
