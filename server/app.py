@@ -34,14 +34,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
         runtime = LiveRuntime.create(settings)
         app.state.runtime = runtime
+        app.state.sessionmaker = runtime.sessionmaker
+        app.state.trial_store = runtime.store
         await runtime.start()
         try:
             yield
         finally:
             await runtime.stop()
 
+    from server.api.deps import BodyLimitMiddleware
+
     app = FastAPI(title="socnav-assist", lifespan=lifespan)
     app.state.settings = settings
+    app.add_middleware(BodyLimitMiddleware)
     for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(name).router)
     app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")

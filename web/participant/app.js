@@ -108,8 +108,8 @@ function show(state) {
   if (step.kind === "trial") {
     $("phase").textContent = step.phase === "familiarization"
       ? "Practice drive"
-      : `${PHASES[step.phase]} — trial ${step.index + 1} of ${step.total}` +
-        (step.block != null ? ` (block ${step.block + 1})` : "");
+      : `${PHASES[step.phase]} — trial ${step.number} of ${step.total}` +
+        (step.block_number != null ? ` (block ${step.block_number})` : "");
     page.hidden = true;
     drive.show(step);
     return;
