@@ -158,9 +158,9 @@ def render_sheet(
 
 
 def bench_states(n_frames: int, n_peds: int = 14, seed: int = 0) -> tuple[Any, list[Any]]:
-    """Hall A with `n_peds` pedestrians spread over the camera's view (3-12 m ahead, inside
-    +-25 degrees, off the tables), walking slowly while the robot drives 1 m/s towards them,
-    for `n_frames` frames at 30 fps."""
+    """Hall A with `n_peds` pedestrians spread over the camera's view (5-13 m ahead, inside
+    +-17 degrees, off the tables), swaying back and forth while the robot drives 1 m towards
+    them and yaws a little, for `n_frames` frames at 30 fps: all of them stay in view."""
     import math
 
     import numpy as np
@@ -175,18 +175,18 @@ def bench_states(n_frames: int, n_peds: int = 14, seed: int = 0) -> tuple[Any, l
     x0, y0 = 1.5, 6.0
     pts: list[np.ndarray] = []
     while len(pts) < n_peds:
-        d, b = rng.uniform(5.0, 13.0), rng.uniform(-0.42, 0.42)
+        d, b = rng.uniform(5.0, 13.0), rng.uniform(-0.3, 0.3)
         p = np.array([x0 + d * math.cos(b), y0 + d * math.sin(b)])
         if sdf.distance_m(p[None])[0] > 0.5 and all(np.hypot(*(p - q)) > 0.8 for q in pts):
             pts.append(p)
     pos0 = np.array(pts)
-    vel = rng.normal(0.0, 0.15, (n_peds, 2))
+    amp = rng.normal(0.0, 0.4, (n_peds, 2))  # each sways back and forth by up to ~1 m
     groups = np.full(n_peds, -1)
     groups[:3] = 0
     states = []
     for k in range(n_frames):
         t = k / 30.0
-        x = x0 + min(t, 2.0)
+        x = x0 + min(t, 1.0)
         states.append(
             WorldState(
                 tick=2 * k,
@@ -196,8 +196,8 @@ def bench_states(n_frames: int, n_peds: int = 14, seed: int = 0) -> tuple[Any, l
                 ),
                 command=Command(1.0, 0.0),
                 ped_ids=frozen_array(np.arange(n_peds), np.int64),
-                ped_pos_m=frozen_array(pos0 + vel * t),
-                ped_vel_mps=frozen_array(vel),
+                ped_pos_m=frozen_array(pos0 + amp * math.sin(t)),
+                ped_vel_mps=frozen_array(amp * math.cos(t)),
                 ped_radius_m=frozen_array(np.full(n_peds, 0.3)),
                 ped_group=frozen_array(groups, np.int64),
                 contacts=(),
@@ -242,23 +242,32 @@ def bench_render(
         scene.render(s, buf)
         draw_overlays(buf, cond, d, s, scene.params)
         encode_jpeg(buf, quality)
-    render_ms, overlay_ms, encode_ms, frame_ms, bare_ms, kb, in_view = [], [], [], [], [], [], []
-    pc = time.perf_counter
+    # Thread CPU time (time.thread_time): on this shared 2-core machine wall-clock spans
+    # include other processes' time slices, which hit a 3 ms span far more often than a
+    # 1 ms one and so distort the ratio to the bare encode. Wall-clock medians are
+    # reported too ("wall").
+    clocks = {"cpu": time.thread_time, "wall": time.perf_counter}
+    m: dict[str, dict[str, list[float]]] = {
+        c: {k: [] for k in ("render", "overlay", "encode", "frame", "bare")} for c in clocks
+    }
+    kb, in_view = [], []
     for s, d in zip(states, decisions, strict=True):
-        t0 = pc()
-        _, info = scene.render(s, buf)
-        t1 = pc()
-        draw_overlays(buf, cond, d, s, scene.params)
-        t2 = pc()
-        data = encode_jpeg(buf, quality)
-        t3 = pc()
-        encode_jpeg(stored, quality)
-        t4 = pc()
-        render_ms.append((t1 - t0) * 1e3)
-        overlay_ms.append((t2 - t1) * 1e3)
-        encode_ms.append((t3 - t2) * 1e3)
-        frame_ms.append((t3 - t0) * 1e3)
-        bare_ms.append((t4 - t3) * 1e3)
+        for name, clock in clocks.items():
+            t0 = clock()
+            _, info = scene.render(s, buf)
+            t1 = clock()
+            draw_overlays(buf, cond, d, s, scene.params)
+            t2 = clock()
+            data = encode_jpeg(buf, quality)
+            t3 = clock()
+            encode_jpeg(stored, quality)
+            t4 = clock()
+            r = m[name]
+            r["render"].append((t1 - t0) * 1e3)
+            r["overlay"].append((t2 - t1) * 1e3)
+            r["encode"].append((t3 - t2) * 1e3)
+            r["frame"].append((t3 - t0) * 1e3)
+            r["bare"].append((t4 - t3) * 1e3)
         kb.append(len(data) / 1024)
         in_view.append(len(info.pedestrians))
 
@@ -272,13 +281,25 @@ def bench_render(
         "frames": frames,
         "pedestrians": int(states[0].n_pedestrians),
         "pedestrians_in_view_min": int(min(in_view)),
-        "render_ms_median": med(render_ms),
-        "overlay_ms_median": med(overlay_ms),
-        "encode_ms_median": med(encode_ms),
-        "frame_ms_median": med(frame_ms),
-        "bare_encode_ms_median": med(bare_ms),
+        "clock": "thread CPU time (wall-clock medians under 'wall')",
+        "render_ms_median": med(m["cpu"]["render"]),
+        "overlay_ms_median": med(m["cpu"]["overlay"]),
+        "encode_ms_median": med(m["cpu"]["encode"]),
+        "frame_ms_median": med(m["cpu"]["frame"]),
+        "bare_encode_ms_median": med(m["cpu"]["bare"]),
         "jpeg_kb_median": round(statistics.median(kb), 1),
-        "frame_ms_p99": round(float(np.percentile(frame_ms, 99)), 3),
+        "frame_ms_p99": round(float(np.percentile(m["cpu"]["frame"], 99)), 3),
+        "frame_over_bare": round(
+            statistics.median(m["cpu"]["frame"]) / statistics.median(m["cpu"]["bare"]), 2
+        ),
+        "wall": {
+            "render_ms_median": med(m["wall"]["render"]),
+            "overlay_ms_median": med(m["wall"]["overlay"]),
+            "encode_ms_median": med(m["wall"]["encode"]),
+            "frame_ms_median": med(m["wall"]["frame"]),
+            "bare_encode_ms_median": med(m["wall"]["bare"]),
+            "frame_ms_p99": round(float(np.percentile(m["wall"]["frame"], 99)), 3),
+        },
         "encoder": "simplejpeg 4:2:0",
         "quality": quality,
         "encoders": compare_encoders(stored, quality, repeats=60),

@@ -267,6 +267,7 @@ FLAG = np.stack(
     ]
 )
 FLAG_LENS = np.array([4, 3], dtype=np.intp)
+FLAG_BGR = np.array([POLE_BGR, GOAL_BGR], dtype=np.float64)
 _A = np.linspace(0.0, 2.0 * math.pi, K_MAX, endpoint=False)
 CIRCLE = np.stack([np.cos(_A), np.sin(_A)], axis=1)
 """A unit K_MAX-gon (floor discs)."""
@@ -292,6 +293,7 @@ class Scene:
             [max(GRID_BANDS_M[0][0], self.params.near_m)] + [hi for _, hi in GRID_BANDS_M]
         )
         self._bgr_cache: dict[tuple, np.ndarray] = {}
+        self._layouts: dict[tuple[int, int, bool], dict[str, np.ndarray]] = {}
         self._goal = np.array([layout.goal.x_m, layout.goal.y_m])
 
     # --- static geometry -------------------------------------------------------------------
@@ -401,60 +403,43 @@ class Scene:
         if box_key is not None:
             s_key = np.where(st.owner >= 0, box_key[np.maximum(st.owner, 0)], WALL_KEY)
         cams = [d_cam, s_cam]
-        lens = [np.full(nd, K_MAX), st.lens]
         keys = [np.full(nd, WALL_KEY + 1.0), s_key]
-        subs = [np.arange(nd), st.sub]
         bgrs = [dec_bgr, st.bgr]
-        tags = [np.full(nd, TAG_NONE), st.tag]
-        tag_ids = [np.zeros(nd, dtype=np.intp), st.owner]
         oks = [np.ones(nd, dtype=bool), s_ok]
-        convex = [np.ones(nd, dtype=bool), st.convex]
-        depths = [np.full(nd, np.nan), np.full(st.owner.shape[0], np.nan)]
-        clips = [np.ones(nd, dtype=bool), np.ones(st.owner.shape[0], dtype=bool)]
+        depths = [np.full(nd + st.owner.shape[0], np.nan)]
         if people is not None:
             m = people["parts"].shape[0] * people["parts"].shape[1]
             cams.append(people["parts"].reshape(m, K_MAX, 3))
-            lens.append(np.tile(PERSON_LENS, n))
             keys.append(np.repeat(np.hypot(*(pos - eye[:2]).T), len(PERSON_LENS)))
-            subs.append(np.tile(np.arange(len(PERSON_LENS)), n))
             bgrs.append(people["bgr"].reshape(m, 3))
-            tags.append(np.full(m, TAG_PED))
-            tag_ids.append(np.repeat(np.arange(n), len(PERSON_LENS)))
             ped_ok = np.repeat(people["front"][:, None], len(PERSON_LENS), axis=1)
             ped_ok[:, HAIR_PART] &= people["depth"] < DETAIL_M  # far heads: skin only
             oks.append(ped_ok.ravel())
-            convex.append(np.ones(m, dtype=bool))
             depths.append(np.repeat(people["depth"], len(PERSON_LENS)))
-            clips.append(np.ones(m, dtype=bool))
         flag = self._flag(view)
         if flag is not None:
             cams.append(flag)
-            lens.append(FLAG_LENS)
             keys.append(np.full(2, float(np.hypot(*(goal - eye[:2])))))
-            subs.append(np.arange(2))
-            bgrs.append(np.array([POLE_BGR, GOAL_BGR], dtype=np.float64))
-            tags.append(np.full(2, TAG_GOAL))
-            tag_ids.append(np.zeros(2, dtype=np.intp))
+            bgrs.append(FLAG_BGR)
             oks.append(np.ones(2, dtype=bool))
-            convex.append(np.ones(2, dtype=bool))
             depths.append(np.full(2, np.nan))
-            clips.append(np.ones(2, dtype=bool))
+        lay = self._layout_of(nd, n if people is not None else 0, flag is not None)
         info = RenderInfo()
         drawn = self._fill_batch(
             img,
             view,
             np.concatenate(cams),
-            np.concatenate(lens),
+            lay["lens"],
             np.concatenate(keys),
-            np.concatenate(subs),
+            lay["sub"],
             np.concatenate(bgrs),
             np.concatenate(oks),
-            np.concatenate(convex),
+            lay["convex"],
             np.concatenate(depths),
-            np.concatenate(clips),
+            lay["clip"],
         )
-        tag = np.concatenate(tags)[drawn]
-        tid = np.concatenate(tag_ids)[drawn]
+        tag = lay["tag"][drawn]
+        tid = lay["tag_id"][drawn]
         info.polygons = int(drawn.shape[0])
         info.panels = int((tag == TAG_PANEL).sum())
         info.boxes = sorted(self._box_ids[j] for j in set(tid[tag == TAG_BOX].tolist()))
@@ -471,6 +456,33 @@ class Scene:
                 info.ped_bbox_px[pid] = people["bbox"][i]
                 info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
         return img, info
+
+    def _layout_of(self, n_decals: int, n_people: int, flag: bool) -> dict[str, np.ndarray]:
+        """The per-polygon arrays of a batch that depend only on how many decals, people and
+        whether the flag are in it (cached): lens, sub, tag, tag_id, convex, clip."""
+        ck = (n_decals, n_people, flag)
+        got = self._layouts.get(ck)
+        if got is not None:
+            return got
+        st, nd, n, k = self._static, n_decals, n_people, len(PERSON_LENS)
+        parts = [
+            (np.full(nd, K_MAX), np.arange(nd), np.full(nd, TAG_NONE), np.zeros(nd, np.intp),
+             np.ones(nd, bool), np.ones(nd, bool)),
+            (st.lens, st.sub, st.tag, st.owner, st.convex, np.ones(st.owner.shape[0], bool)),
+            (np.tile(PERSON_LENS, n), np.tile(np.arange(k), n), np.full(n * k, TAG_PED),
+             np.repeat(np.arange(n), k), np.ones(n * k, bool), np.ones(n * k, bool)),
+        ]  # fmt: skip
+        if flag:
+            parts.append(
+                (FLAG_LENS, np.arange(2), np.full(2, TAG_GOAL), np.zeros(2, np.intp),
+                 np.ones(2, bool), np.ones(2, bool))
+            )  # fmt: skip
+        names = ("lens", "sub", "tag", "tag_id", "convex", "clip")
+        got = {name: np.concatenate([p[i] for p in parts]) for i, name in enumerate(names)}
+        if len(self._layouts) > 64:
+            self._layouts.clear()
+        self._layouts[ck] = got
+        return got
 
     def _fill_batch(
         self,
