@@ -7,38 +7,16 @@ import typer
 from server.cli.app import app, bench_app, print_json
 
 
-def prepare(settings) -> tuple[object, list[str]]:
-    """Migrate the database to head and seed the demo study (idempotent).
-
-    Returns the demo login and the links of the demo study's participants who can still take
-    part (one is enrolled when there is none, so a new user has a link to open at once).
-    """
-    from sqlalchemy import select
-
+def prepare(settings):
+    """Migrate the database to head and seed the demo study (idempotent); the demo's login
+    and participant links."""
     from server.db.engine import make_engine, make_sessionmaker, upgrade
-    from server.db.models import Participant, Study
-    from server.study import audit, service
     from server.study.seed import seed_demo
 
     upgrade(settings.database_url)
     engine = make_engine(settings.database_url)
     try:
-        sessions = make_sessionmaker(engine)
-        info = seed_demo(sessions, settings.secret_key)
-        with sessions() as db:
-            open_ = [
-                p
-                for p in db.scalars(
-                    select(Participant).where(Participant.study_id == info.study_id)
-                )
-                if p.status in ("enrolled", "active")
-            ]
-            if not open_:
-                p = service.enrol(db, db.get(Study, info.study_id))
-                audit.append(db, "system:seed", "participant_enrol", f"participant:{p.id}")
-                db.commit()
-                open_ = [p]
-            return info, [f"/p/{p.token}" for p in open_[:3]]
+        return seed_demo(make_sessionmaker(engine), settings.secret_key)
     finally:
         engine.dispose()
 
@@ -57,11 +35,11 @@ def serve(
 
     overrides = {k: v for k, v in {"host": host, "port": port, "live_shards": shards}.items() if v}
     settings = Settings(**overrides)
-    info, links = prepare(settings)
+    info = prepare(settings)
     base = settings.public_url or f"http://{settings.host}:{settings.port}"
     typer.echo(f"socnav-assist serving on {base}/  (database: {settings.database_url})")
     typer.echo(f"  admin dashboard:  {base}/admin/   login {info.username} / {info.password}")
-    for link in links:
+    for link in info.participant_links:
         typer.echo(f"  participant:      {base}{link}")
     uvicorn.run(
         create_app(settings),
