@@ -133,21 +133,19 @@ def test_sim_run_unknown_layout_is_a_clear_error():
 
 
 @pytest.mark.slow
-def test_bench_pieces_run_and_compare_with_pysocialforce():  # numba JIT: about 15 s
-    from server.cli.sim_cmd import _pysocialforce_step_ms, bench_world
-
-    world, ours = bench_world(10, steps=30)
-    assert world.state.n_pedestrians == 10 and ours > 0
-    theirs = _pysocialforce_step_ms(world, steps=5, warmup=2)
-    assert theirs > 0
-
-
-@pytest.mark.slow
 def test_world_step_is_ten_times_faster_than_pysocialforce_at_50_pedestrians():
-    from server.cli.sim_cmd import _pysocialforce_step_ms, bench_world
+    from server.cli.sim_cmd import bench_case
 
-    world, ours = bench_world(50, steps=300)
-    theirs = _pysocialforce_step_ms(world, steps=30, warmup=5)
-    # the target is 0.5 ms and 10x on a quiet machine; allow for a shared CI box
-    assert ours < 1.5
-    assert theirs / ours > 5.0
+    case = bench_case(50, steps=300, pysf_steps=30)  # includes the numba JIT: about 15 s
+    assert case["pedestrians"] == 50 and case["pysocialforce_steps"] == 30
+    # the target is 0.5 ms and 10x on this machine; allow for a loaded CI box
+    assert case["step_ms_median"] < 1.5
+    assert case["speedup"] > 5.0
+
+
+def test_bench_case_without_pysocialforce():
+    from server.cli.sim_cmd import bench_case
+
+    case = bench_case(10, steps=20, with_pysocialforce=False)
+    assert case["pedestrians"] == 10 and case["steps"] == 20
+    assert case["step_ms_median"] > 0 and case["pysocialforce_step_ms_median"] is None

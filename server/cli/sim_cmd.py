@@ -155,19 +155,16 @@ def _import_pysocialforce() -> Any:
     return pysocialforce
 
 
-def _pysocialforce_step_ms(world: Any, steps: int, warmup: int) -> float:
-    """Median step time (ms) of PySocialForce on the crowd and hall of `world`."""
-    import time
-
+def pysocialforce_simulator(world: Any) -> Any:
+    """A PySocialForce Simulator of the crowd in `world` (positions, velocities, current
+    waypoints as goals, groups) in the same hall (inner walls and table outlines)."""
     import numpy as np
-
-    psf = _import_pysocialforce()
 
     from sim.state import DT_S
 
-    crowd = world.crowd
+    psf = _import_pysocialforce()
     s = world.state
-    state = np.hstack([s.ped_pos_m, s.ped_vel_mps, crowd.targets()])
+    state = np.hstack([s.ped_pos_m, s.ped_vel_mps, world.crowd.targets()])
     groups: dict[int, list[int]] = {}
     for k, g in enumerate(s.ped_group):
         if g >= 0:
@@ -180,20 +177,19 @@ def _pysocialforce_step_ms(world: Any, steps: int, warmup: int) -> float:
             lines.append((float(a[0]), float(b[0]), float(a[1]), float(b[1])))
     sim = psf.Simulator(state.copy(), groups=list(groups.values()), obstacles=lines)
     sim.peds.step_width = DT_S
-    for _ in range(warmup):  # numba JIT
-        sim.step()
-    times = []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        sim.step()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1000.0)
+    return sim
 
 
-def bench_world(
-    pedestrians: int, layout: str = "hall-a", steps: int = 600, seed: int = 0
-) -> tuple[Any, float]:
-    """(world after the run, median whole-step time in ms) for a crowd of `pedestrians`."""
+def bench_case(
+    pedestrians: int,
+    steps: int = 600,
+    pysf_steps: int = 60,
+    layout: str = "hall-a",
+    seed: int = 0,
+    with_pysocialforce: bool = True,
+) -> dict[str, Any]:
+    """Median step times (ms) of the World and of PySocialForce on the same crowd, timed in
+    four alternating blocks so that both see the same load on a shared machine."""
     import time
 
     import numpy as np
@@ -204,16 +200,37 @@ def bench_world(
 
     world = World()
     state = world.reset(layout, crowd_scenario(pedestrians), seed)
+    other = pysocialforce_simulator(world) if with_pysocialforce else None
+    if other is not None:
+        for _ in range(5):  # numba JIT
+            other.step()
     driver = PathOperator(world.layout)
     for _ in range(60):
         state = world.step(driver.command(state))
-    times = []
-    for _ in range(steps):
-        command = driver.command(state)
-        t0 = time.perf_counter()
-        state = world.step(command)
-        times.append(time.perf_counter() - t0)
-    return world, float(np.median(times) * 1000.0)
+    ours: list[float] = []
+    theirs: list[float] = []
+    rounds = 4 if other is not None else 1
+    for r in range(rounds):
+        for _ in range(steps * (r + 1) // rounds - len(ours)):
+            command = driver.command(state)
+            t0 = time.perf_counter()
+            state = world.step(command)
+            ours.append(time.perf_counter() - t0)
+        if other is not None:
+            for _ in range(pysf_steps * (r + 1) // rounds - len(theirs)):
+                t0 = time.perf_counter()
+                other.step()
+                theirs.append(time.perf_counter() - t0)
+    ours_ms = float(np.median(ours) * 1000.0)
+    theirs_ms = float(np.median(theirs) * 1000.0) if theirs else None
+    return {
+        "pedestrians": world.state.n_pedestrians,
+        "step_ms_median": round(ours_ms, 4),
+        "pysocialforce_step_ms_median": None if theirs_ms is None else round(theirs_ms, 4),
+        "speedup": None if theirs_ms is None else round(theirs_ms / ours_ms, 1),
+        "steps": len(ours),
+        "pysocialforce_steps": len(theirs),
+    }
 
 
 @bench_app.command("sim")
@@ -223,26 +240,11 @@ def bench_sim(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Time a whole world step (social forces + physics + snapshot) for 10, 50 and 200
-    pedestrians, against PySocialForce stepping the same crowd in the same hall."""
+    pedestrians, against PySocialForce stepping the same crowd in the same hall (timed in
+    alternating blocks, after a numba warm-up)."""
     import platform
 
-    cases = []
-    for n in (10, 50, 200):
-        world, ours = bench_world(n, steps=steps)
-        try:
-            theirs: float | None = _pysocialforce_step_ms(world, pysf_steps, warmup=5)
-        except ImportError:
-            theirs = None
-        cases.append(
-            {
-                "pedestrians": n,
-                "step_ms_median": round(ours, 4),
-                "pysocialforce_step_ms_median": None if theirs is None else round(theirs, 4),
-                "speedup": None if theirs is None else round(theirs / ours, 1),
-                "steps": steps,
-                "pysocialforce_steps": pysf_steps,
-            }
-        )
+    cases = [bench_case(n, steps=steps, pysf_steps=pysf_steps) for n in (10, 50, 200)]
     out = {"cases": cases, "layout": "hall-a", "machine": platform.machine()}
     if json_out:
         print_json(out)
