@@ -62,8 +62,10 @@ class Crowd:
         if spec.loop_start:
             loop[:] = spec.loop_start
         self.loop_start = np.clip(loop, 0, self.route_len - 1)
-        self.weight = np.ones(n + 1)
-        self.weight[n] = params.robot_force_factor
+        self.weight: np.ndarray | None = None  # every agent counts fully
+        if params.robot_force_factor != 1.0:
+            self.weight = np.ones(n + 1)
+            self.weight[n] = params.robot_force_factor
         self.finder = NeighbourFinder(n + 1, params.neighbour_cutoff_m)
         self._agent_pos = np.zeros((n + 1, 2))
         self._agent_vel = np.zeros((n + 1, 2))

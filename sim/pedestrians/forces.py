@@ -44,7 +44,7 @@ def obstacle_force(
 def social_force(
     pos_m: np.ndarray,
     vel_mps: np.ndarray,
-    weight: np.ndarray,
+    weight: np.ndarray | None,
     n_receivers: int,
     p: SocialForceParams,
     pairs: tuple[np.ndarray, np.ndarray],
@@ -54,9 +54,9 @@ def social_force(
 
     `pos_m`, `vel_mps` (M, 2) hold every agent (pedestrians, then the robot); the first
     `n_receivers` rows receive forces. `weight` (M,) scales each agent's influence on others
-    (1 for pedestrians, robot_force_factor for the robot). `pairs` (a, b) lists each candidate
-    pair once (a < b); pairs at or beyond the neighbour cutoff (centre distance) contribute
-    nothing. `radius_m` (M,) is needed for `social_distance="edge"`.
+    (1 for pedestrians, robot_force_factor for the robot); None means all 1. `pairs` (a, b)
+    lists each candidate pair once (a < b); pairs at or beyond the neighbour cutoff (centre
+    distance) contribute nothing. `radius_m` (M,) is needed for `social_distance="edge"`.
 
     For agent i and source j: e = unit vector i -> j, D = lambda (v_i - v_j) + e, t = D / |D|,
     theta = the signed angle from t to e, B = gamma |D|, d the distance (between centres as in
@@ -100,8 +100,11 @@ def social_force(
     if p.force_factor_body > 0.0 and radius_m is not None:
         gap = d - radius_m[a] - radius_m[b]
         g -= (p.force_factor_body * np.exp(-np.maximum(gap, 0.0) / p.force_sigma_body_m)) * e
-    on_a = weight[b] * g
-    on_b = weight[a] * g
+    if weight is None:
+        on_a = on_b = g
+    else:
+        on_a = weight[b] * g
+        on_b = weight[a] * g
     fx = np.bincount(a, weights=on_a.real, minlength=m) - np.bincount(
         b, weights=on_b.real, minlength=m
     )
