@@ -34,9 +34,13 @@ class Obstacle(_Strict):
 
     @field_validator("polygon")
     @classmethod
-    def _non_degenerate(cls, pts: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+    def _non_degenerate(
+        cls, pts: tuple[tuple[float, float], ...]
+    ) -> tuple[tuple[float, float], ...]:
         a = np.asarray(pts, dtype=float)
-        area = 0.5 * float(np.dot(a[:, 0], np.roll(a[:, 1], -1)) - np.dot(a[:, 1], np.roll(a[:, 0], -1)))
+        area = 0.5 * float(
+            np.dot(a[:, 0], np.roll(a[:, 1], -1)) - np.dot(a[:, 1], np.roll(a[:, 0], -1))
+        )
         if abs(area) < 1e-6:
             raise ValueError("polygon has zero area")
         return pts
