@@ -293,7 +293,10 @@ class Scene:
             [max(GRID_BANDS_M[0][0], self.params.near_m)] + [hi for _, hi in GRID_BANDS_M]
         )
         self._bgr_cache: dict[tuple, np.ndarray] = {}
-        self._layouts: dict[tuple[int, int, bool], dict[str, np.ndarray]] = {}
+        self._shadow_bgr = haze(SHADOW_BGR, 8.0)
+        self._grid_ends = np.vstack([self._grid[:, 0], self._grid[:, 1]])
+        self._c16 = 16.0 * np.array([self.params.cx_px, self.params.cy_px])
+        self._layouts: dict[tuple[int, bool], dict[str, np.ndarray]] = {}
         self._goal = np.array([layout.goal.x_m, layout.goal.y_m])
 
     # --- static geometry -------------------------------------------------------------------
@@ -332,14 +335,15 @@ class Scene:
         seg = self._grid
         if seg.shape[0] == 0:
             return
-        a = view.floor_to_camera(seg[:, 0])
-        d = view.floor_to_camera(seg[:, 1]) - a
+        both = view.floor_to_camera(self._grid_ends)
+        n = seg.shape[0]
+        a, d = both[:n], both[n:] - both[:n]
         dz = np.where(np.abs(d[:, 2]) < 1e-9, 1e-9, d[:, 2])
         t = np.clip((self._grid_cuts[:, None] - a[None, :, 2]) / dz[None], 0.0, 1.0)  # (B+1, L)
         ends = a[None] + t[..., None] * d[None]  # (B+1, L, 3)
-        ends[..., 2] = np.maximum(ends[..., 2], self.params.near_m)
-        uv = np.clip(view.project(ends.reshape(-1, 3)) * 16.0, -(2**26), 2**26)
-        uv = uv.astype(np.int32).reshape(t.shape[0], t.shape[1], 2)
+        # Drawn pieces lie between cuts, so z >= near; the clamp only guards unused ends.
+        scale = (16.0 * self.params.focal_px) / np.maximum(ends[..., 2:3], self.params.near_m)
+        uv = (ends[..., :2] * scale + self._c16).astype(np.int32)
         long = np.abs(np.diff(t, axis=0)) > 1e-6  # (B, L)
         for j, colour in enumerate(self._grid_bgr):
             sel = long[j]
@@ -387,11 +391,7 @@ class Scene:
             feet = pos[people["front"]]
             centres = np.vstack([centres, feet])
             radii = np.concatenate([radii, np.full(feet.shape[0], SHADOW_M)])
-            dec_bgr = np.vstack([dec_bgr, np.tile(SHADOW_BGR, (feet.shape[0], 1))])
-        nd = centres.shape[0]
-        d_cam = view.floor_to_camera(
-            (centres[:, None, :] + radii[:, None, None] * CIRCLE[None]).reshape(-1, 2)
-        ).reshape(nd, K_MAX, 3)
+        self._draw_decals(img, view, centres, radii, dec_bgr, len(d_centre))
 
         # Walls and everything standing: one batch.
         st = self._static
@@ -402,11 +402,11 @@ class Scene:
         s_key = np.full(st.owner.shape[0], WALL_KEY)
         if box_key is not None:
             s_key = np.where(st.owner >= 0, box_key[np.maximum(st.owner, 0)], WALL_KEY)
-        cams = [d_cam, s_cam]
-        keys = [np.full(nd, WALL_KEY + 1.0), s_key]
-        bgrs = [dec_bgr, st.bgr]
-        oks = [np.ones(nd, dtype=bool), s_ok]
-        depths = [np.full(nd + st.owner.shape[0], np.nan)]
+        cams = [s_cam]
+        keys = [s_key]
+        bgrs = [st.bgr]
+        oks = [s_ok]
+        depths = [np.full(st.owner.shape[0], np.nan)]
         if people is not None:
             m = people["parts"].shape[0] * people["parts"].shape[1]
             cams.append(people["parts"].reshape(m, K_MAX, 3))
@@ -423,7 +423,7 @@ class Scene:
             bgrs.append(FLAG_BGR)
             oks.append(np.ones(2, dtype=bool))
             depths.append(np.full(2, np.nan))
-        lay = self._layout_of(nd, n if people is not None else 0, flag is not None)
+        lay = self._layout_of(n if people is not None else 0, flag is not None)
         info = RenderInfo()
         drawn = self._fill_batch(
             img,
@@ -457,17 +457,47 @@ class Scene:
                 info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
         return img, info
 
-    def _layout_of(self, n_decals: int, n_people: int, flag: bool) -> dict[str, np.ndarray]:
-        """The per-polygon arrays of a batch that depend only on how many decals, people and
-        whether the flag are in it (cached): lens, sub, tag, tag_id, convex, clip."""
-        ck = (n_decals, n_people, flag)
+    def _draw_decals(
+        self,
+        img: np.ndarray,
+        view: CameraView,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        bgr: np.ndarray,
+        n_solid: int,
+    ) -> None:
+        """Floor discs (D, K-gons): the first `n_solid` one by one in `bgr`, the rest (the
+        shadows, which never overlap) in one call."""
+        p = self.params
+        nd = centres.shape[0]
+        cam = view.floor_to_camera(
+            (centres[:, None, :] + radii[:, None, None] * CIRCLE[None]).reshape(-1, 2)
+        ).reshape(nd, K_MAX, 3)
+        z = cam[:, :, 2]
+        scale = (16.0 * p.focal_px) / np.maximum(z, p.near_m)[:, :, None]
+        pts = (cam[:, :, :2] * scale + self._c16).astype(np.int32)
+        behind = (z < p.near_m).any(axis=1).tolist()
+        colours = np.clip(haze_many(bgr, z[:n_solid].mean(axis=1)), 0, 255)
+        for i, colour in enumerate(colours.astype(np.int32).tolist()):
+            poly = pts[i]
+            if behind[i]:
+                clipped = clip_polygon_near(cam[i], p.near_m)
+                if clipped.shape[0] < 3:
+                    continue
+                poly = (view.project(clipped) * 16.0).astype(np.int32)
+            cv2.fillPoly(img, [poly], colour, cv2.LINE_8, 4)
+        if nd > n_solid:  # shadows: their people are wholly beyond the near plane
+            cv2.fillPoly(img, list(pts[n_solid:]), self._shadow_bgr, cv2.LINE_8, 4)
+
+    def _layout_of(self, n_people: int, flag: bool) -> dict[str, np.ndarray]:
+        """The per-polygon arrays of a batch that depend only on how many people are in it
+        and whether the flag is (cached): lens, sub, tag, tag_id, convex, clip."""
+        ck = (n_people, flag)
         got = self._layouts.get(ck)
         if got is not None:
             return got
-        st, nd, n, k = self._static, n_decals, n_people, len(PERSON_LENS)
+        st, n, k = self._static, n_people, len(PERSON_LENS)
         parts = [
-            (np.full(nd, K_MAX), np.arange(nd), np.full(nd, TAG_NONE), np.zeros(nd, np.intp),
-             np.ones(nd, bool), np.ones(nd, bool)),
             (st.lens, st.sub, st.tag, st.owner, st.convex, np.ones(st.owner.shape[0], bool)),
             (np.tile(PERSON_LENS, n), np.tile(np.arange(k), n), np.full(n * k, TAG_PED),
              np.repeat(np.arange(n), k), np.ones(n * k, bool), np.ones(n * k, bool)),
@@ -522,9 +552,9 @@ class Scene:
         ok &= crossing | ~off
         order = np.lexsort((sub, -key))
         order = order[ok[order]]
-        pts = np.empty((*u.shape, 2), dtype=np.int32)
-        pts[:, :, 0] = np.clip(u * 16.0, -(2**26), 2**26)
-        pts[:, :, 1] = np.clip(v * 16.0, -(2**26), 2**26)
+        pts = np.empty((*u.shape, 2), dtype=np.int32)  # 4 fractional bits; z >= near
+        np.multiply(u, 16.0, out=pts[:, :, 0], casting="unsafe")
+        np.multiply(v, 16.0, out=pts[:, :, 1], casting="unsafe")
         depth = np.where(np.isnan(depth), np.maximum(z, 0.0).mean(axis=1), depth)
         colours = np.clip(haze_many(bgr, depth), 0, 255).astype(np.int32).tolist()
         crossing_l, convex_l, lens_l = crossing.tolist(), convex.tolist(), lens.tolist()
