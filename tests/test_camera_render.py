@@ -159,3 +159,19 @@ def test_other_resolutions_and_fields_of_view() -> None:
     img, info = sc.render(make_state(robot=(2.0, 6.0, 0.0), ped_pos=[[5.0, 6.0]]))
     assert img.shape == (240, 320, 3)
     assert info.pedestrians == [0]
+
+
+def test_interior_walls_are_boxes_and_occlude() -> None:
+    import json
+
+    from sim.layout import parse_layout
+
+    data = json.loads(load_layout("open").model_dump_json())
+    data["walls"].append({"id": "partition", "polygon": [[8, 4], [8.2, 4], [8.2, 8], [8, 8]]})
+    layout = parse_layout(json.dumps(data))
+    sc = Scene(layout)
+    st = make_state(robot=(4.0, 6.0, 0.0), ped_pos=[[11.0, 6.0]])
+    img, info = sc.render(st)
+    assert "partition" in info.boxes
+    r, c = _torso_pixel(sc, st, (11.0, 6.0))
+    assert tuple(img[r, c]) != info.ped_shirt_bgr.get(0, (-1, -1, -1))  # hidden behind it
