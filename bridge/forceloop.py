@@ -347,7 +347,13 @@ class ForceLoop:
 
     def safe_stop_device(self) -> None:
         """Zero force and close the device (best effort; never raises)."""
-        self.output = LoopOutput(handle=self._handle, t_mono=self._clock())
+        last = self.output
+        self.output = LoopOutput(
+            handle=self._handle,
+            grip_presses=last.grip_presses,
+            ack_seq=last.ack_seq,
+            t_mono=self._clock(),
+        )
         self.zero_since_mono = self.zero_since_mono or self._clock()
         # BaseException too: a second Ctrl-C during shutdown must not skip the close.
         with contextlib.suppress(BaseException):
