@@ -110,8 +110,8 @@ async def _measure(runner: BridgeRunner, duration_s: float, result: dict) -> Non
         counts.append(n1 - n0)
         n0 = n1
         t_next += 1.0
-    periods = [p * 1000.0 for p in loop.periods_s]
-    ages = [a * 1000.0 for a in loop.setpoint_ages_s]
+    periods = [p * 1000.0 for p in loop.periods_s.copy()]  # copy: atomic
+    ages = [a * 1000.0 for a in loop.setpoint_ages_s.copy()]
     result.update(
         duration_s=float(len(counts)),
         loop_hz_median=float(statistics.median(counts)),
@@ -120,7 +120,7 @@ async def _measure(runner: BridgeRunner, duration_s: float, result: dict) -> Non
         loop_period_ms_max=round(max(periods), 4),
         setpoint_age_ms_median=round(statistics.median(ages), 3) if ages else None,
         setpoint_age_ms_p99=round(_pct(ages, 0.99), 3) if ages else None,
-        loop_step_us_median=round(statistics.median(loop.step_s) * 1e6, 1),
+        loop_step_us_median=round(statistics.median(loop.step_s.copy()) * 1e6, 1),
         realtime_priority=loop.realtime_priority,
         ticks_used=len(ages),
         states_sent=runner.client.stats.states_sent,

@@ -28,7 +28,7 @@ def bench_bridge(
             "--against",
             help="socnav (a `socnav serve` process, real trial) or test-peer (bridge/testpeer.py).",
         ),
-    ] = "test-peer",
+    ] = "socnav",
 ) -> None:
     """Force loop rate and period, setpoint age and watchdog time with the sim device."""
     from bridge.bench import run_bench
