@@ -177,3 +177,21 @@ def test_tree_and_all_pairs_neighbours_give_the_same_social_force():
         gap = max(dd, 0.0)
         f -= p.force_factor_body * np.exp(-gap / p.force_sigma_body_m) * e
     np.testing.assert_allclose(a[i], f, atol=1e-12)
+
+
+def test_verlet_neighbour_list_misses_no_pair():
+    from sim.pedestrians.neighbours import DENSE_MAX_AGENTS, pairs_within
+    from sim.scenario import crowd_scenario
+
+    scenario = crowd_scenario(DENSE_MAX_AGENTS + 24)
+    reused, fresh = World(), World()
+    reused.reset("open", scenario, 0)
+    fresh.reset("open", scenario, 0)
+    assert not reused.crowd.finder.dense
+    cutoff = fresh.crowd.params.neighbour_cutoff_m
+    fresh.crowd.finder.pairs = lambda pos: pairs_within(pos, cutoff)  # a new tree every step
+    for _ in range(240):
+        a = reused.step(Command(0.6, 0.2))
+        b = fresh.step(Command(0.6, 0.2))
+    # equal up to the order of floating-point sums
+    np.testing.assert_allclose(a.ped_pos_m, b.ped_pos_m, rtol=0, atol=1e-9)
