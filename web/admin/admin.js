@@ -17,6 +17,7 @@ const flash = document.getElementById("flash");
 const nav = document.getElementById("nav");
 let user = null;
 let cleanup = [];
+let loadingTimer = null;
 
 // ---------------------------------------------------------------- helpers
 
@@ -32,6 +33,8 @@ function errorText(err) {
 
 /** Replace the page content; focus the heading so screen readers announce the new page. */
 function page(title, ...content) {
+  clearTimeout(loadingTimer);
+  main.removeAttribute("aria-busy");
   const heading = h("h1", { tabindex: -1 }, title);
   main.replaceChildren(heading, ...content);
   document.title = `${title} · socnav-assist dashboard`;
@@ -431,7 +434,12 @@ async function participantView(id) {
   const d = await api("GET", `/api/admin/participants/${id}/drilldown`);
   const p = d.participant;
   const refresh = () => participantView(id);
-  const trialRows = d.trials.map((t) => {
+  const phaseOrder = { familiarization: 0, learning: 1, testing: 2 };
+  const trials = [...d.trials].sort(
+    (a, b) =>
+      phaseOrder[a.phase] - phaseOrder[b.phase] || a.index - b.index || a.attempt - b.attempt,
+  );
+  const trialRows = trials.map((t) => {
     const m = t.metrics || {};
     const canInvalidate = t.status === "completed" || t.status === "running";
     const inv = h("button", { type: "button", class: "small danger", "data-uid": t.uid }, "Invalidate");
@@ -795,6 +803,11 @@ async function route() {
     location.hash = "#/studies";
     return;
   }
+  clearTimeout(loadingTimer);
+  loadingTimer = setTimeout(() => {
+    main.setAttribute("aria-busy", "true");
+    main.replaceChildren(h("p", { class: "loading", role: "status" }, "Loading…"));
+  }, 250);
   try {
     await hit[1](hash.match(hit[0]));
   } catch (err) {
@@ -805,6 +818,9 @@ async function route() {
       return;
     }
     page("Something went wrong", h("p", { class: "error", role: "alert" }, errorText(err)));
+  } finally {
+    clearTimeout(loadingTimer);
+    main.removeAttribute("aria-busy");
   }
 }
 

@@ -88,6 +88,7 @@ export class LiveMonitor {
         field("connection", "Browser / device"),
       ),
     );
+    if (session.trial) this.showTrial({ ...session.trial, status: session.status });
     this.connect();
   }
 
@@ -123,12 +124,15 @@ export class LiveMonitor {
   }
 
   showTrial(t) {
-    if (t.phase) {
-      const block = t.block === null || t.block === undefined ? "" : `, block ${t.block + 1}`;
-      this.fields.trial.textContent =
-        `${t.phase} ${Number(t.index) + 1}/${t.total}${block} · ${t.layout || ""} ${t.scenario || ""}`;
+    this.trial = { ...(this.trial || {}), ...Object.fromEntries(Object.entries(t).filter(([, v]) => v !== null && v !== undefined)) };
+    const k = this.trial;
+    if (k.phase) {
+      const parts = [`${k.phase} ${Number(k.index) + 1}/${k.total}`];
+      if (k.block !== undefined) parts.push(`block ${k.block + 1}`);
+      if (k.layout) parts.push(`${k.layout}, ${k.scenario}`);
+      this.fields.trial.textContent = parts.join(" · ");
     }
-    if (t.condition) this.fields.condition.textContent = t.condition;
+    if (k.condition) this.fields.condition.textContent = k.condition;
     if (t.status) this.fields.status.textContent = t.status;
   }
 
@@ -142,7 +146,8 @@ export class LiveMonitor {
     }
     if ("nearest_clearance_m" in m) {
       const c = m.nearest_clearance_m;
-      f.clearance.textContent = c === null || c === undefined ? "no one near" : `${num(c, 2)} m`;
+      f.clearance.textContent =
+        c === null || c === undefined || c >= 99 ? "no one near" : `${num(c, 2)} m`;
     }
     if ("disagreement" in m) f.disagreement.textContent = num(m.disagreement, 2);
     if ("tier" in m || "guidance_visible" in m) {
