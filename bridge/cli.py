@@ -38,6 +38,12 @@ CentringOpt = Annotated[
         "unless a haptic condition runs).",
     ),
 ]
+TransportOpt = Annotated[
+    str,
+    typer.Option(
+        "--transport", help="ws (websocket /ws/device, default) or http (POST .../command)."
+    ),
+]
 RealtimeOpt = Annotated[
     bool,
     typer.Option(
@@ -62,6 +68,7 @@ def run(
     dead_zone: DeadZoneOpt = 0.05,
     centring_always: CentringOpt = False,
     realtime: RealtimeOpt = True,
+    transport: TransportOpt = "ws",
     duration: DurationOpt = 0.0,
 ) -> None:
     """Connect a force joystick to the server's device channel and render its force at 1 kHz."""
@@ -79,6 +86,7 @@ def run(
             dead_zone=dead_zone,
             centring_always=centring_always,
             realtime=realtime,
+            transport=transport,
         )
         runner = BridgeRunner(opts)
     except ValueError as exc:

@@ -212,3 +212,77 @@ class BridgeClient:
             if delay < -0.5:
                 next_t = time.monotonic()
             await asyncio.sleep(max(0.0, delay))
+
+
+def command_url(server: str, token: str) -> str:
+    """http(s)://host:port/api/sessions/{token}/command from the server URL."""
+    parts = urlsplit(server if "://" in server else "http://" + server)
+    scheme = {"http": "http", "https": "https", "ws": "http", "wss": "https"}.get(parts.scheme)
+    if scheme is None or not parts.netloc:
+        raise ValueError(f"server: not an http(s) or ws(s) URL: {server!r}")
+    path = parts.path.rstrip("/") + "/api/sessions/" + quote(token, safe="") + "/command"
+    return urlunsplit((scheme, parts.netloc, path, "", ""))
+
+
+class HttpBridgeClient(BridgeClient):
+    """The HTTP variant of the device channel: POST a `state`, get the current `tick` back.
+
+    For networks where websockets do not pass. One keep-alive connection; a request every
+    1/send_hz s (the setpoint is only as fresh as the last response, so use 60-120 Hz). A
+    failed request cuts force (`transport_lost`) and backs off like the websocket client; the
+    server sends no `config` over HTTP, so the bridge renders the server's own setpoint.
+    """
+
+    async def run(self, stop: asyncio.Event) -> None:
+        import httpx
+
+        async with httpx.AsyncClient(timeout=self.open_timeout_s) as http:
+            while not stop.is_set():
+                try:
+                    await self._serve_http(http, stop)
+                except (httpx.HTTPError, ProtocolError, OSError) as exc:
+                    self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                finally:
+                    self.box.transport_lost()
+                    if self.stats.connected:
+                        self.stats.disconnects += 1
+                    self.stats.connected = False
+                if stop.is_set():
+                    break
+                with contextlib.suppress(asyncio.TimeoutError, TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=self.backoff.next_delay())
+
+    async def _serve_http(self, http, stop: asyncio.Event) -> None:
+        next_t = time.monotonic()
+        while not stop.is_set():
+            r = await http.post(
+                self.url,
+                content=encode(self.state_message()),
+                headers={"content-type": "application/json"},
+            )
+            self.stats.states_sent += 1
+            if r.status_code == 404:
+                self.stats.last_error = "server: unknown participant token (HTTP 404)"
+                self.backoff.saturate()
+                return
+            if r.status_code == 422:
+                err = parse_server_message(r.content)
+                self.stats.errors_from_server += 1
+                if isinstance(err, ServerError):
+                    self.stats.last_server_error = f"{err.field}: {err.message}"
+            elif r.status_code != 200:
+                raise ConnectionError(f"HTTP {r.status_code}")
+            else:
+                msg = parse_server_message(r.content)
+                if isinstance(msg, ServerTick):
+                    if not self.stats.connected:
+                        self.stats.connected = True
+                        self.stats.connects += 1
+                    self.box.set_tick(msg, time.monotonic())
+                    self.stats.ticks += 1
+                    self.backoff.reset()
+            next_t += self.send_period_s
+            delay = next_t - time.monotonic()
+            if delay < -0.5:
+                next_t = time.monotonic()
+            await asyncio.sleep(max(0.0, delay))

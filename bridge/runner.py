@@ -10,7 +10,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from bridge.client import BridgeClient, device_url
+from bridge.client import BridgeClient, HttpBridgeClient, command_url, device_url
 from bridge.devices import open_device
 from bridge.devices.base import Device, DeviceError
 from bridge.forceloop import ForceLoop, SetpointBox
@@ -33,6 +33,7 @@ class RunnerOptions:
     centring_always: bool = False
     loop_hz: float = 1000.0
     realtime: bool = True
+    transport: str = "ws"
 
 
 class BridgeRunner:
@@ -45,7 +46,9 @@ class BridgeRunner:
             raise ValueError("send_hz: must be in [1, 1000]")
         self.opts = opts
         self.box = SetpointBox()
-        self.url = device_url(opts.server, opts.token)
+        if opts.transport not in ("ws", "http"):
+            raise ValueError("transport: must be ws or http")
+        self.url = (device_url if opts.transport == "ws" else command_url)(opts.server, opts.token)
 
         def view():  # what a server-driven simulated hand sees
             tick, _, config, _, _, _ = self.box.snapshot()
@@ -62,7 +65,8 @@ class BridgeRunner:
             centring_always=opts.centring_always,
             realtime=opts.realtime,
         )
-        self.client = BridgeClient(
+        client_cls = BridgeClient if opts.transport == "ws" else HttpBridgeClient
+        self.client = client_cls(
             self.url,
             self.box,
             lambda: self.loop.output,

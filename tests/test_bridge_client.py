@@ -175,3 +175,102 @@ def test_unknown_token_is_reported_and_retried_slowly() -> None:
 
     asyncio.run(scenario())
     assert client.stats.ticks == 0
+
+
+class _HttpPeer:
+    """A real HTTP server speaking POST /api/sessions/{token}/command (in a thread)."""
+
+    def __init__(self) -> None:
+        import http.server
+        import threading
+
+        from bridge.protocol import ProtocolError, ServerTick, encode, parse_device_message
+
+        peer = self
+        self.states = []
+        self.dead = False
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            protocol_version = "HTTP/1.1"
+
+            def log_message(self, *args) -> None:
+                pass
+
+            def do_POST(self) -> None:
+                body = self.rfile.read(int(self.headers["content-length"]))
+                if peer.dead:  # a crashed server: the connection drops without an answer
+                    self.close_connection = True
+                    return
+                if "/unknown/" in self.path:
+                    out, code = b'{"detail":"unknown participant"}', 404
+                else:
+                    try:
+                        st = parse_device_message(body)
+                        peer.states.append(st)
+                        tick = ServerTick(
+                            seq=len(peer.states),
+                            sent_s=time.time(),
+                            vopt_v_mps=0.5,
+                            vopt_omega_radps=0.0,
+                            fx_n=1.5,
+                            fy_n=-0.5,
+                            haptic_enabled=True,
+                            trial="running",
+                        )
+                        out, code = encode(tick).encode(), 200
+                    except ProtocolError as err:
+                        out, code = encode(err.to_message()).encode(), 422
+                self.send_response(code)
+                self.send_header("content-type", "application/json")
+                self.send_header("content-length", str(len(out)))
+                self.end_headers()
+                self.wfile.write(out)
+
+        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.port = self.server.server_address[1]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def stop(self) -> None:
+        self.dead = True
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_http_transport_posts_states_and_renders_the_server_setpoint() -> None:
+    from bridge.client import HttpBridgeClient, command_url
+
+    assert command_url("ws://h:1/x", "a b") == "http://h:1/x/api/sessions/a%20b/command"
+    peer = _HttpPeer()
+    box = SetpointBox()
+    dev = SimDevice(Hand("push:0.4,0"))
+    dev.open()
+    loop = ForceLoop(dev, box)
+    loop.start()
+    client = HttpBridgeClient(
+        command_url(f"http://127.0.0.1:{peer.port}", "tok"),
+        box,
+        lambda: loop.output,
+        HELLO,
+        send_hz=100,
+        backoff=Backoff(0.05, 0.2),
+    )
+
+    async def scenario() -> None:
+        stop = asyncio.Event()
+        task = asyncio.create_task(client.run(stop))
+        assert await _wait_for(lambda: client.stats.ticks > 20, 3.0)
+        assert peer.states[-1].v_mps > 0.1  # the handle's command reached the server
+        # No config over HTTP: the server's own setpoint is rendered (after the fade-in).
+        assert await _wait_for(lambda: loop.output.fx_n > 1.0 and loop.output.fy_n < -0.3, 1.0)
+        peer.stop()
+        assert await _wait_for(lambda: not client.stats.connected, 2.0)
+        assert await _wait_for(lambda: loop.output.fx_n == 0.0, 0.05)
+        stop.set()
+        await task
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        loop.stop()
+    assert dev.force_n == (0.0, 0.0)
