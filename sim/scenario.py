@@ -69,6 +69,14 @@ class Flow(_Strict):
     spawn: Region
     goals: tuple[Region, ...] = Field(min_length=1)
     goal_count: int | None = Field(default=None, ge=1, le=50)
+    robot_reaction: Literal["regular", "impassive", "scared"] = Field(
+        default="regular",
+        description=(
+            "how the flow's people treat the robot (after HuNavSim): 'regular' like another "
+            "person, 'impassive' ignore it (hard contacts remain), 'scared' three times the "
+            "social force from it"
+        ),
+    )
 
 
 class Scenario(_Strict):
@@ -150,6 +158,9 @@ class _Frame:
         return self.origin + u * self.u + w * self.w
 
 
+ROBOT_REACTION_GAIN = {"regular": 1.0, "impassive": 0.0, "scared": 3.0}
+"""Multiplier of the robot's social force per `Flow.robot_reaction`."""
+
 SPAWN_WALL_MARGIN_M = 0.25
 SPAWN_GAP_M = 0.15
 ROBOT_KEEPOUT_M = 1.5
@@ -199,7 +210,7 @@ def spawn(scenario: Scenario, layout: Layout, seed: int) -> CrowdSpec:
                 return pts
         raise ValueError(f"scenario {scenario.name!r}: {what} has no free space in {layout.name}")
 
-    pos, radius, speed, group, routes, loops = [], [], [], [], [], []
+    pos, radius, speed, group, routes, loops, gains = [], [], [], [], [], [], []
     next_group = 0
     for flow in scenario.flows:
         n_goals = flow.goal_count or len(flow.goals)
@@ -236,6 +247,7 @@ def spawn(scenario: Scenario, layout: Layout, seed: int) -> CrowdSpec:
                 placed_r.append(radii[m])
                 routes.append(route)
                 loops.append(loop_start)
+                gains.append(ROBOT_REACTION_GAIN[flow.robot_reaction])
                 pos.append(starts[m])
                 radius.append(radii[m])
                 speed.append(speeds[m])
@@ -255,6 +267,7 @@ def spawn(scenario: Scenario, layout: Layout, seed: int) -> CrowdSpec:
         group=np.array(group, dtype=np.int64),
         routes=tuple(routes),
         loop_start=tuple(loops),
+        robot_gain=tuple(gains),
     )
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -195,3 +197,34 @@ def test_verlet_neighbour_list_misses_no_pair():
         b = fresh.step(Command(0.6, 0.2))
     # equal up to the order of floating-point sums
     np.testing.assert_allclose(a.ped_pos_m, b.ped_pos_m, rtol=0, atol=1e-9)
+
+
+def test_robot_reactions_scared_keep_farther_and_impassive_walk_into_it():
+    import dataclasses
+
+    closest = {}
+    for name, gain in (("regular", 1.0), ("scared", 3.0), ("impassive", 0.0)):
+        crowd = dataclasses.replace(_crowd([[8.0, 6.2]], [[-5.0, 6.2]], [1.0]), robot_gain=(gain,))
+        world = World()
+        world.reset("open", "none", 0, crowd=crowd)
+        gaps = []
+        for _ in range(60 * 10):
+            s = world.step(Command(0.0, 0.0))
+            gaps.append(np.hypot(s.ped_pos_m[0, 0] - 1.5, s.ped_pos_m[0, 1] - 6.0) - 0.6)
+        closest[name] = min(gaps)
+    assert closest["scared"] > closest["regular"] > 0.0
+    assert closest["impassive"] <= 0.005  # touches the robot
+
+
+def test_robot_reaction_in_scenarios_is_validated_and_applied():
+    from sim.scenario import parse_scenario, spawn
+
+    doc = load_scenario("crossing").model_dump(mode="json", by_alias=True)
+    doc["flows"][0]["robot_reaction"] = "scared"
+    crowd = spawn(parse_scenario(json.dumps(doc)), load_layout("hall-a"), 1)
+    first = sum(doc["flows"][0]["units"])
+    assert crowd.robot_gain[:first] == (3.0,) * first
+    assert set(crowd.robot_gain[first:]) == {1.0}
+    doc["flows"][0]["robot_reaction"] = "curious"
+    with pytest.raises(ValueError, match="robot_reaction"):
+        parse_scenario(json.dumps(doc))

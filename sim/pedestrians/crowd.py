@@ -28,6 +28,8 @@ class CrowdSpec:
     group: np.ndarray
     routes: tuple[np.ndarray, ...]
     loop_start: tuple[int, ...] = ()
+    robot_gain: tuple[float, ...] = ()
+    """Per pedestrian, how strongly the robot repels it (1 regular, 0 impassive); () = all 1."""
 
     @property
     def n(self) -> int:
@@ -63,9 +65,9 @@ class Crowd:
             loop[:] = spec.loop_start
         self.loop_start = np.clip(loop, 0, self.route_len - 1)
         self.weight: np.ndarray | None = None  # every agent counts fully
-        if params.robot_force_factor != 1.0:
-            self.weight = np.ones(n + 1)
-            self.weight[n] = params.robot_force_factor
+        gain = np.ones(n) if not spec.robot_gain else np.asarray(spec.robot_gain, dtype=float)
+        gain = gain * params.robot_force_factor
+        self.robot_gain: np.ndarray | None = None if np.all(gain == 1.0) else gain
         self.finder = NeighbourFinder(n + 1, params.neighbour_cutoff_m)
         self._agent_pos = np.zeros((n + 1, 2))
         self._agent_vel = np.zeros((n + 1, 2))
@@ -138,7 +140,9 @@ class Crowd:
         ap[n] = robot_xy_m
         av[:n] = vel_mps
         av[n] = robot_vel_mps
-        f += social_force(ap, av, self.weight, n, p, self.finder.pairs(ap), self._agent_radius)
+        f += social_force(
+            ap, av, self.weight, n, p, self.finder.pairs(ap), self._agent_radius, self.robot_gain
+        )
         f += group_force(pos_m, direction, self.radius_m, self.groups, p)
         v = vel_mps + f * dt_s
         speed = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)

@@ -49,6 +49,7 @@ def social_force(
     p: SocialForceParams,
     pairs: tuple[np.ndarray, np.ndarray],
     radius_m: np.ndarray | None = None,
+    last_agent_gain: np.ndarray | None = None,
 ) -> np.ndarray:
     """Sum of the Moussaid 2009 interactions over agent pairs: a (n_receivers, 2) force.
 
@@ -57,6 +58,8 @@ def social_force(
     (1 for pedestrians, robot_force_factor for the robot); None means all 1. `pairs` (a, b)
     lists each candidate pair once (a < b); pairs at or beyond the neighbour cutoff (centre
     distance) contribute nothing. `radius_m` (M,) is needed for `social_distance="edge"`.
+    `last_agent_gain` (n_receivers,) scales, per receiver, the force from the last agent (the
+    robot): each pedestrian's reaction to it (0 ignores it).
 
     For agent i and source j: e = unit vector i -> j, D = lambda (v_i - v_j) + e, t = D / |D|,
     theta = the signed angle from t to e, B = gamma |D|, d the distance (between centres as in
@@ -105,6 +108,11 @@ def social_force(
     else:
         on_a = weight[b] * g
         on_b = weight[a] * g
+    if last_agent_gain is not None:
+        last = np.flatnonzero(b == m - 1)
+        if last.shape[0]:
+            on_a = on_a.copy()
+            on_a[last] *= last_agent_gain[a[last]]
     fx = np.bincount(a, weights=on_a.real, minlength=m) - np.bincount(
         b, weights=on_b.real, minlength=m
     )
