@@ -61,6 +61,8 @@ class SetpointBox:
         self._config_received = False
         self._connected = False
         self._epoch = 0
+        self.lost_mono: float | None = None
+        """When the transport was last reported lost (monotonic s)."""
 
     def set_tick(self, tick: ServerTick, recv_mono: float | None = None) -> None:
         """Store a tick (received at `recv_mono`, monotonic seconds)."""
@@ -80,6 +82,7 @@ class SetpointBox:
             self._connected = False
             self._tick = None
             self._epoch += 1
+            self.lost_mono = time.monotonic()
 
     def snapshot(self) -> tuple[ServerTick | None, float, ServerConfig, bool, bool, int]:
         """(tick, tick_mono, config, config_received, connected, epoch)."""

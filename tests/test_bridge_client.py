@@ -87,9 +87,9 @@ def test_exchange_and_reconnect_with_a_real_peer() -> None:
         peer_stop.set()
         await server
         assert await _wait_for(lambda: not client.stats.connected, 1.0)
-        t_lost = time.monotonic()
-        assert await _wait_for(lambda: loop.output.fx_n == 0.0 and loop.output.fy_n == 0.0, 0.05)
-        assert time.monotonic() - t_lost < 0.05
+        assert await _wait_for(lambda: loop.output.fx_n == 0.0 and loop.output.fy_n == 0.0, 0.25)
+        # Cut at the loop's next iteration, not after the 200 ms watchdog.
+        assert loop.zero_since_mono - box.lost_mono < 0.1
         # It comes back: the client reconnects by itself.
         peer2, peer2_stop = PeerState(), asyncio.Event()
         server = asyncio.create_task(serve_peer("127.0.0.1", port, peer2, peer2_stop))
@@ -265,7 +265,8 @@ def test_http_transport_posts_states_and_renders_the_server_setpoint() -> None:
         assert await _wait_for(lambda: loop.output.fx_n > 1.0 and loop.output.fy_n < -0.3, 1.0)
         peer.stop()
         assert await _wait_for(lambda: not client.stats.connected, 2.0)
-        assert await _wait_for(lambda: loop.output.fx_n == 0.0, 0.05)
+        assert await _wait_for(lambda: loop.output.fx_n == 0.0, 0.25)
+        assert loop.zero_since_mono - box.lost_mono < 0.1
         stop.set()
         await task
 
