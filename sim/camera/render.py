@@ -425,7 +425,7 @@ class Scene:
             depths.append(np.full(2, np.nan))
         lay = self._layout_of(n if people is not None else 0, flag is not None)
         info = RenderInfo()
-        drawn = self._fill_batch(
+        drawn, boxes = self._fill_batch(
             img,
             view,
             np.concatenate(cams),
@@ -445,6 +445,8 @@ class Scene:
         info.boxes = sorted(self._box_ids[j] for j in set(tid[tag == TAG_BOX].tolist()))
         info.goal_visible = bool((tag == TAG_GOAL).any())
         if people is not None:
+            umin, vmin, umax, vmax = boxes
+            n_static, k_parts = st.owner.shape[0], len(PERSON_LENS)
             ids = np.asarray(state.ped_ids).reshape(-1)
             seen: set[int] = set()
             for i in tid[tag == TAG_PED].tolist():  # drawing order: farthest first
@@ -453,7 +455,13 @@ class Scene:
                 seen.add(i)
                 pid = int(ids[i])
                 info.pedestrians.append(pid)
-                info.ped_bbox_px[pid] = people["bbox"][i]
+                r0 = n_static + i * k_parts
+                info.ped_bbox_px[pid] = (
+                    int(umin[r0 : r0 + k_parts].min()),
+                    int(vmin[r0 : r0 + k_parts].min()),
+                    int(umax[r0 : r0 + k_parts].max()),
+                    int(vmax[r0 : r0 + k_parts].max()),
+                )
                 info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
         return img, info
 
@@ -527,12 +535,13 @@ class Scene:
         convex: np.ndarray,
         depth: np.ndarray,
         clip: np.ndarray,
-    ) -> np.ndarray:
+    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
         """Fill padded camera-space polygons (T, K, 3) in painter's order (key descending,
         then sub ascending), skipping back faces (~ok), polygons wholly behind the near plane
         and those off the image; shaded at `depth` (NaN: their mean vertex depth). Polygons
         crossing the near plane are clipped, or dropped where `clip` is false (thin details
-        beside the camera). Returns the indices filled, in order."""
+        beside the camera). Returns the indices filled, in order, and every polygon's image
+        box (u_min, v_min, u_max, v_max) as (T,) arrays."""
         p = self.params
         near = p.near_m
         z = cam[:, :, 2]
@@ -543,12 +552,8 @@ class Scene:
         inv = 1.0 / np.maximum(z, near)
         u = p.cx_px + f * cam[:, :, 0] * inv
         v = p.cy_px + f * cam[:, :, 1] * inv
-        off = (
-            (u.max(axis=1) < 0)
-            | (u.min(axis=1) > p.width_px)
-            | (v.max(axis=1) < 0)
-            | (v.min(axis=1) > p.height_px)
-        )
+        umin, umax, vmin, vmax = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
+        off = (umax < 0) | (umin > p.width_px) | (vmax < 0) | (vmin > p.height_px)
         ok &= crossing | ~off
         order = np.lexsort((sub, -key))
         order = order[ok[order]]
@@ -584,12 +589,12 @@ class Scene:
                 fill(img, [poly], colours[i], cv2.LINE_8, 4)
         if skipped:
             order = order[~np.isin(order, skipped)]
-        return order
+        return order, (umin, vmin, umax, vmax)
 
     def _people(self, view: CameraView, state: WorldState) -> dict[str, np.ndarray | list]:
         """All pedestrians' body parts at once: "parts" (N, 5, K, 3) camera points, "front"
-        (N,) those entirely beyond the near plane, "depth" (N,), "bgr" (N, 5, 3) base colours,
-        "bbox" image boxes (u0, v0, u1, v1) (meaningless where not in front)."""
+        (N,) those entirely beyond the near plane, "depth" (N,), "bgr" (N, 5, 3) base
+        colours."""
         p = self.params
         pitch = math.radians(p.pitch_down_deg)
         pos = np.asarray(state.ped_pos_m, dtype=np.float64).reshape(-1, 2)
@@ -613,12 +618,6 @@ class Scene:
         out[..., 0] = c0[:, None, None, 0] + lat
         out[..., 1] = c0[:, None, None, 1] - t[None, :, :, 1] * math.cos(pitch)
         out[..., 2] = c0[:, None, None, 2] - t[None, :, :, 1] * math.sin(pitch)
-        f = p.focal_px
-        flat = out.reshape(n, -1, 3)
-        zz = np.maximum(flat[:, :, 2], p.near_m)
-        u = p.cx_px + f * flat[:, :, 0] / zz
-        v = p.cy_px + f * flat[:, :, 1] / zz
-        boxes = np.stack([u.min(1), v.min(1), u.max(1), v.max(1)], 1).astype(int).tolist()
         ck = (
             tuple(np.asarray(state.ped_ids).tolist()),
             tuple(np.asarray(state.ped_group).tolist()),
@@ -635,7 +634,6 @@ class Scene:
             "front": front,
             "depth": c0[:, 2],
             "bgr": bgr,
-            "bbox": [tuple(b) for b in boxes],
         }
 
     def _flag(self, view: CameraView) -> np.ndarray | None:
