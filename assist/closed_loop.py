@@ -10,7 +10,7 @@ A scripted operator drives straight at the goal along the layout's shortest path
   both mapped by SA-RVO's velocity map; the result is turned back into (v, omega) by the same
   map and, since ORCA here sees only people, passed through the same static pre-filter.
 Every trial: the three scenarios x both halls x `seeds` seeds; a trial fails when the goal is
-not reached within `time_limit_s`.
+not reached within `time_limit_s`. Measures come from `sim.metrics` over the recorded states.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import numpy as np
 
 from assist.params import AssistParams
 from assist.sarvo import Assistant
+from sim.metrics import INTIMATE_M, PERSONAL_M, Trajectory, collisions, intrusions, min_clearance_m
 from sim.paths import path_operator
 from sim.state import Command, WorldState
 from sim.world import World
@@ -75,17 +76,6 @@ class OrcaController:
         return self._assistant.static_safe_nearest(state, cmd)
 
 
-def _entries(clearance: np.ndarray, threshold_m: float, hysteresis_m: float) -> int:
-    """Interim: entry events per pedestrian with exit hysteresis (replace by sim.metrics)."""
-    total = 0
-    inside = np.zeros(clearance.shape[1], dtype=bool)
-    for row in clearance:
-        enter = ~inside & (row < threshold_m)
-        total += int(np.count_nonzero(enter))
-        inside = (inside | enter) & ~(row > threshold_m + hysteresis_m)
-    return total
-
-
 def run_trial(
     layout: str,
     scenario: str,
@@ -114,31 +104,21 @@ def run_trial(
         choose = orca.command
     else:
         raise ValueError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
-    robot_r = p.robot_radius_m
-    clear_rows = []
-    ped_contacts: set[str] = set()
-    ped_collisions = obstacle_collisions = 0
-    obs_contacts: set[str] = set()
+    states = [state]
+    u_ops = [(0.0, 0.0)]
     decide_s = 0.0
-    max_ticks = round(time_limit_s * 60)
-    for _ in range(max_ticks):
+    for _ in range(round(time_limit_s * 60)):
         u = operator.command(state.robot)
         t0 = time.perf_counter()
         cmd = choose(state, u)
         decide_s += time.perf_counter() - t0
         state = world.step(cmd)
-        rp = np.array([state.robot.x_m, state.robot.y_m])
-        if state.n_pedestrians:
-            dist = np.linalg.norm(state.ped_pos_m - rp, axis=1)
-            clear_rows.append(dist - state.ped_radius_m - robot_r)
-        now_p = {c.other_id for c in state.contacts if c.kind == "pedestrian"}
-        now_o = {c.other_id for c in state.contacts if c.kind == "obstacle"}
-        ped_collisions += len(now_p - ped_contacts)
-        obstacle_collisions += len(now_o - obs_contacts)
-        ped_contacts, obs_contacts = now_p, now_o
+        states.append(state)
+        u_ops.append((u.v_mps, u.omega_radps))
         if state.goal_reached:
             break
-    clearance = np.array(clear_rows) if clear_rows else np.zeros((0, 0))
+    traj = Trajectory.from_states(states, u_op=u_ops)
+    hits = collisions(traj)
     return {
         "layout": layout,
         "scenario": scenario,
@@ -146,11 +126,11 @@ def run_trial(
         "controller": controller,
         "success": bool(state.goal_reached),
         "time_s": state.t_s,
-        "intimate_intrusions": _entries(clearance, p.intimate_margin_m, 0.1),
-        "personal_intrusions": _entries(clearance, p.personal_margin_m, 0.1),
-        "pedestrian_collisions": ped_collisions,
-        "obstacle_collisions": obstacle_collisions,
-        "min_clearance_m": float(clearance.min()) if clearance.size else None,
+        "intimate_intrusions": intrusions(traj, INTIMATE_M),
+        "personal_intrusions": intrusions(traj, PERSONAL_M),
+        "pedestrian_collisions": hits["pedestrian_collisions"],
+        "obstacle_collisions": hits["obstacle_collisions"],
+        "min_clearance_m": min_clearance_m(traj),
         "controller_ms_mean": 1e3 * decide_s / max(1, state.tick),
     }
 
@@ -206,6 +186,6 @@ def run_closed_loop(
         out["sarvo_time_ratio"] = sa["time_to_goal_s_median"] / un["time_to_goal_s_median"]
     out["seeds"] = seeds
     out["time_limit_s"] = time_limit_s
-    out["metrics"] = "interim counter in assist.closed_loop (sim.metrics not yet available)"
+    out["metrics"] = "sim.metrics (entry events with 0.1 m exit hysteresis; contact edges)"
     out["wall_s"] = time.perf_counter() - t0
     return out

@@ -27,7 +27,9 @@ _EPS = 1e-12
 class ConeSet:
     """The obstacles of one tick as seen from the robot's control point.
 
-    - `rel_pos_m` (M, 2): p_B - p_A; `apex_mps` (M, 2): (1 - alpha) v_A + alpha v_B.
+    - `rel_pos_m` (M, 2): p_B - p_A; `apex_mps` (M, 2): (1 - alpha) v_A + alpha v_B, the apex
+      of the intimate cones; `apex_personal_mps` (M, 2): the apex of the personal cones
+      (the same, or with "own_motion" v_B without its component towards the robot).
     - `radius_personal_m`, `radius_intimate_m` (M,): combined radii R for the two tiers;
       `radius_contact_m` (M,): robot + obstacle radius (touching) + a small buffer, for the
       fallback's time to collision.
@@ -39,6 +41,7 @@ class ConeSet:
 
     rel_pos_m: np.ndarray
     apex_mps: np.ndarray
+    apex_personal_mps: np.ndarray
     radius_personal_m: np.ndarray
     radius_intimate_m: np.ndarray
     radius_contact_m: np.ndarray
@@ -55,6 +58,7 @@ class ConeSet:
         return ConeSet(
             self.rel_pos_m[keep],
             self.apex_mps[keep],
+            self.apex_personal_mps[keep],
             self.radius_personal_m[keep],
             self.radius_intimate_m[keep],
             self.radius_contact_m[keep],
@@ -78,14 +82,28 @@ def build_cones(
     horizon_s: float,
     contact_buffer_m: float = 0.0,
     personal_horizon_s: float | None = None,
+    personal_apex: str = "rvo",
 ) -> ConeSet:
     """One cone per obstacle disc; radii = robot + obstacle + the band's clearance."""
     rel = obs_pos_m - robot_pos_m[None, :]
     apex = (1.0 - alpha) * robot_vel_mps[None, :] + alpha * obs_vel_mps
+    if personal_apex == "own_motion":
+        # personal space: only the robot's own approach counts; someone walking towards the
+        # robot is treated as standing (it is theirs to keep the distance), one walking away
+        # keeps that velocity
+        dist = np.maximum(np.sqrt(np.einsum("ij,ij->i", rel, rel)), 1e-9)
+        unit = rel / dist[:, None]
+        towards = np.minimum(np.einsum("ij,ij->i", obs_vel_mps, unit), 0.0)
+        apex_p = obs_vel_mps - towards[:, None] * unit
+    elif personal_apex == "rvo":
+        apex_p = apex
+    else:
+        raise ValueError(f"personal_apex must be 'rvo' or 'own_motion', not {personal_apex!r}")
     base = obs_radius_m + robot_radius_m
     return ConeSet(
         rel,
         apex,
+        apex_p,
         base + personal_margin_m,
         base + intimate_margin_m,
         base + contact_buffer_m,
@@ -98,24 +116,31 @@ def build_cones(
 def reachable(cones: ConeSet, max_speed_mps: float) -> np.ndarray:
     """Obstacles that some candidate of speed <= max_speed could enter within the horizon."""
     dist = np.sqrt(np.einsum("ij,ij->i", cones.rel_pos_m, cones.rel_pos_m))
-    apex_speed = np.sqrt(np.einsum("ij,ij->i", cones.apex_mps, cones.apex_mps))
+    apex_speed = np.maximum(
+        np.sqrt(np.einsum("ij,ij->i", cones.apex_mps, cones.apex_mps)),
+        np.sqrt(np.einsum("ij,ij->i", cones.apex_personal_mps, cones.apex_personal_mps)),
+    )
     return dist - cones.radius_personal_m < cones.horizon_s * (max_speed_mps + apex_speed)
 
 
 def _pair_terms(
-    vx: np.ndarray, vy: np.ndarray, cones: ConeSet
+    vx: np.ndarray, vy: np.ndarray, cones: ConeSet, apex: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(a, b, pp): |u|^2, u . p (C, M) and |p|^2 (M,) with u = v - apex."""
-    ux = vx[:, None] - cones.apex_mps[None, :, 0]
-    uy = vy[:, None] - cones.apex_mps[None, :, 1]
-    px = cones.rel_pos_m[:, 0]
-    py = cones.rel_pos_m[:, 1]
-    b = ux * px
-    b += uy * py
-    ux *= ux
-    uy *= uy
-    ux += uy
-    return ux, b, px * px + py * py
+    """(a, b, pp): |u|^2 and u . p as (M, C) arrays, |p|^2 as (M, 1), with u = v - apex.
+
+    Obstacles are rows and candidates columns, so numpy's inner loops run over the long axis;
+    expanded as |v|^2 - 2 v.apex + |apex|^2 and v.p - apex.p."""
+    rel = cones.rel_pos_m
+    if apex is None:
+        apex = cones.apex_mps
+    b = np.multiply.outer(rel[:, 0], vx)
+    b += np.multiply.outer(rel[:, 1], vy)
+    b -= (apex[:, 0] * rel[:, 0] + apex[:, 1] * rel[:, 1])[:, None]
+    a = np.multiply.outer(-2.0 * apex[:, 0], vx)
+    a += np.multiply.outer(-2.0 * apex[:, 1], vy)
+    a += (vx * vx + vy * vy)[None, :]
+    a += (apex[:, 0] * apex[:, 0] + apex[:, 1] * apex[:, 1])[:, None]
+    return a, b, (rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1])[:, None]
 
 
 def _closest_d2(
@@ -131,6 +156,15 @@ def _closest_d2(
     return d2
 
 
+def _violates(d2: np.ndarray, r2: np.ndarray, pp: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(C,) any obstacle with d2 < R^2, where for discs already entered: approaching."""
+    viol = d2 < r2[:, None]
+    inside = np.flatnonzero(pp[:, 0] < r2)
+    if inside.shape[0]:
+        viol[inside] = b[inside] > 0.0
+    return viol.any(axis=0)
+
+
 def unsafe_masks(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> tuple[np.ndarray, np.ndarray]:
     """(unsafe_personal, unsafe_intimate): (C,) bool, inside some cone of that tier."""
     up, ui, _ = evaluate(vx, vy, cones, want_ttc=False)
@@ -144,41 +178,47 @@ def evaluate(
 
     Returns (unsafe_personal, unsafe_intimate, ttc_contact): (C,) bools and, when `want_ttc`
     (or None: only when every candidate is unsafe in the intimate tier), the smallest time (s)
-    to touch a pedestrian (robot + pedestrian radius; 0 if touching and approaching, inf if
-    never; not truncated; group discs do not count): the original RVO's time to collision
-    for the fallback penalty.
+    to touch a pedestrian (robot + pedestrian radius + the contact buffer; 0 if touching and
+    approaching, inf if never; not truncated; group discs do not count): the original RVO's
+    time to collision for the fallback penalty.
 
     Membership: with s = clip(u.p / |u|^2, 0, T), the closest approach of p to the segment
-    [0, u T] is d^2 = |p|^2 - s (2 u.p - s |u|^2), compared with R^2. Requiring u.p > 0 makes
-    an obstacle the robot is already inside block only approaching candidates.
+    [0, u T] is d^2 = |p|^2 - s (2 u.p - s |u|^2), compared with R^2. Outside a disc, u.p <= 0
+    gives s = 0 and d^2 = |p|^2 >= R^2; inside it, a candidate violates iff it approaches
+    (u.p > 0), so the robot may always leave.
     """
     n_c = vx.shape[0]
     if cones.n == 0:
         z = np.zeros(n_c, dtype=bool)
         return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
     a, b, pp = _pair_terms(vx, vy, cones)
-    approaching = b > 0.0
     r_p2 = cones.radius_personal_m * cones.radius_personal_m
     r_i2 = cones.radius_intimate_m * cones.radius_intimate_m
     s_free = np.maximum(a, _EPS)
     np.divide(b, s_free, out=s_free)
-    unsafe_i = ((_closest_d2(s_free, a, b, pp, cones.horizon_s) < r_i2) & approaching).any(axis=1)
-    if cones.personal_horizon_s < cones.horizon_s:
-        d2p = _closest_d2(s_free, a, b, pp, cones.personal_horizon_s)
+    d2 = _closest_d2(s_free, a, b, pp, cones.horizon_s)
+    unsafe_i = _violates(d2, r_i2, pp, b)
+    if cones.apex_personal_mps is not cones.apex_mps:
+        ap, bp, _ = _pair_terms(vx, vy, cones, cones.apex_personal_mps)
+        sp = np.maximum(ap, _EPS)
+        np.divide(bp, sp, out=sp)
+        d2 = _closest_d2(sp, ap, bp, pp, cones.personal_horizon_s)
+        unsafe_p = _violates(d2, r_p2, pp, bp) | unsafe_i
     else:
-        d2p = _closest_d2(s_free, a, b, pp, cones.horizon_s)
-    unsafe_p = ((d2p < r_p2) & approaching).any(axis=1) | unsafe_i
+        if cones.personal_horizon_s < cones.horizon_s:
+            d2 = _closest_d2(s_free, a, b, pp, cones.personal_horizon_s)
+        unsafe_p = _violates(d2, r_p2, pp, b) | unsafe_i
     if want_ttc is None:
         want_ttc = bool(unsafe_i.all())
     ttc = None
     if want_ttc:
-        c = pp - cones.radius_contact_m * cones.radius_contact_m
-        disc = b * b - a * c[None, :]
-        hit = approaching & (disc >= 0.0)
+        c = pp - (cones.radius_contact_m * cones.radius_contact_m)[:, None]
+        disc = b * b - a * c
+        hit = (b > 0.0) & (disc >= 0.0)
         t = (b - np.sqrt(np.where(hit, disc, 0.0))) / np.maximum(a, _EPS)
         t = np.where(hit, np.maximum(t, 0.0), np.inf)
-        t[:, cones.is_group] = np.inf  # one touches people, not a group's region
-        ttc = t.min(axis=1)
+        t[cones.is_group] = np.inf  # one touches people, not a group's region
+        ttc = t.min(axis=0)
     return unsafe_p, unsafe_i, ttc
 
 

@@ -76,6 +76,13 @@ class AssistParams(BaseModel):
         description="Horizon of the personal-space cones (<= cone_horizon_s); the personal "
         "tier also keeps the intimate cones over cone_horizon_s.",
     )
+    personal_apex: Literal["rvo", "own_motion"] = Field(
+        "own_motion",
+        description="Apex of the personal-space cones. 'rvo': as the intimate cones. "
+        "'own_motion': v_B without its component towards the robot, so only the robot's own "
+        "approach counts: it must not drive into personal space, but need not flee from "
+        "someone walking up to it (the intimate cones still see the full relative motion).",
+    )
     personal_margin_m: float = Field(
         1.2, gt=0, description="Personal-space clearance, edge to edge (Hall 1966, DESIGN)."
     )
@@ -102,6 +109,13 @@ class AssistParams(BaseModel):
     )
     w1: float = Field(1.0, ge=0, description="Weight of |v - v_pref|^2 (operator intent).")
     w2: float = Field(0.5, ge=0, description="Weight of |v - v_opt(t-1)|^2 (smoothness, tuned).")
+    omega_weight: float = Field(
+        1.0,
+        gt=0,
+        description="In command space, the weight of (w / w_max)^2 relative to (v / v_max)^2 "
+        "(below 1 steering costs less than braking; 0.25 made the robot race a crossing "
+        "group instead of letting it pass).",
+    )
     w2_form: Literal["correction", "paper"] = Field(
         "correction",
         description="'paper': G2 = |v - v_opt(t-1)|^2 (eq. 2). 'correction': G2 = |(v - "
@@ -109,6 +123,13 @@ class AssistParams(BaseModel):
         "render; identical while u_op is steady, and no lag (no force) in free space.",
     )
     w3: float = Field(0.3, ge=0, description="Weight of |v - v_goal|^2 (goal, tuned).")
+    stuck_after_s: float = Field(
+        2.0,
+        gt=0,
+        description="Deadlock escape (beyond the paper): after this long standing while the "
+        "operator asks to drive, v_opt follows v_goal (w1 = 0, w3 = 1) until the robot moves "
+        "(tuned; VO methods stall in front of a table corner or a standing group).",
+    )
     goal_lookahead_m: float = Field(
         1.5, gt=0, description="v_goal points at the shortest path this far ahead (tuned)."
     )

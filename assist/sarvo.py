@@ -15,6 +15,8 @@ decision (for w2 and the display hysteresis) and the group tracker; `reset` star
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from assist import cones as cn
@@ -105,6 +107,8 @@ class Assistant:
         self.previous: Decision | None = None
         self.last_groups: GroupDiscs | None = None
         self._group_t_s: float | None = None
+        self._stuck_since_s: float | None = None
+        self._escaping = False
 
     def _make_goal(self, goal_xy: tuple[float, float]) -> GoalGuide:
         p = self.params
@@ -121,6 +125,8 @@ class Assistant:
         self.previous = None
         self.last_groups = None
         self._group_t_s = None
+        self._stuck_since_s = None
+        self._escaping = False
         self._groups.reset()
         if goal_xy is not None:
             self._goal = self._make_goal(goal_xy)
@@ -157,6 +163,23 @@ class Assistant:
             self._group_t_s = state.t_s
         return groups
 
+    def _weights(self, state: WorldState, u: Command) -> tuple[float, float]:
+        """(w1, w3), with the deadlock escape: after `stuck_after_s` of standing while the
+        operator asks to drive, follow v_goal (w1 -> 0, w3 -> 1) until the robot moves."""
+        p = self.params
+        moving = abs(state.robot.v_mps) > 0.1
+        wants = u.v_mps > 0.2
+        if moving or not wants:
+            self._stuck_since_s = None
+            self._escaping = self._escaping and not moving and wants
+        elif self._stuck_since_s is None:
+            self._stuck_since_s = state.t_s
+        elif state.t_s - self._stuck_since_s >= p.stuck_after_s:
+            self._escaping = True
+        if self._escaping:
+            return 0.0, 1.0
+        return p.w1, p.w3
+
     def static_safe_nearest(self, state: WorldState, command: Command) -> Command:
         """The statically safe candidate nearest to `command` (normalised axes); the command
         itself when it is safe. Lets a peer controller (ORCA in the bench) share the filter."""
@@ -190,17 +213,19 @@ class Assistant:
         u: Command,
         th: float,
         goal_v: np.ndarray,
+        w1: float,
+        w3: float,
     ) -> np.ndarray:
         """w1 G1 + w2 G2 + w3 G3 for the candidates `idx` (their 2D velocities vx, vy)."""
         p = self.params
         prev = self.previous
         if p.objective_space == "command":
             # normalised joystick axes: the metric of the operator's intent and of the force
-            sv, sw = 1.0 / p.v_max_mps, 1.0 / p.omega_max_radps
+            sv, sw = 1.0 / p.v_max_mps, math.sqrt(p.omega_weight) / p.omega_max_radps
             cv = self._cand_v[idx] * sv
             cw = self._cand_w[idx] * sw
             g = self.velocity_map.command_for(float(goal_v[0]), float(goal_v[1]), th)
-            targets = [(p.w1, u.v_mps * sv, u.omega_radps * sw)]
+            targets = [(w1, u.v_mps * sv, u.omega_radps * sw)]
             if prev is not None and p.w2 > 0:
                 o = prev.v_opt
                 if p.w2_form == "correction":
@@ -209,8 +234,8 @@ class Assistant:
                         u.omega_radps + o.omega_radps - prev.u_op.omega_radps,
                     )
                 targets.append((p.w2, o.v_mps * sv, o.omega_radps * sw))
-            if p.w3 > 0:
-                targets.append((p.w3, g[0] * sv, g[1] * sw))
+            if w3 > 0:
+                targets.append((w3, g[0] * sv, g[1] * sw))
             a, b = cv, cw
         else:
 
@@ -218,7 +243,7 @@ class Assistant:
                 x, y = self.velocity_map.world(c.v_mps, c.omega_radps, th)
                 return float(x), float(y)
 
-            targets = [(p.w1, *world(u))]
+            targets = [(w1, *world(u))]
             if prev is not None and p.w2 > 0:
                 ox, oy = world(prev.v_opt)
                 if p.w2_form == "correction":
@@ -226,8 +251,8 @@ class Assistant:
                     ux, uy = world(u)
                     ox, oy = ux + ox - px, uy + oy - py
                 targets.append((p.w2, ox, oy))
-            if p.w3 > 0:
-                targets.append((p.w3, float(goal_v[0]), float(goal_v[1])))
+            if w3 > 0:
+                targets.append((w3, float(goal_v[0]), float(goal_v[1])))
             a, b = vx, vy
         cost = np.zeros(a.shape[0])
         for w, ta, tb in targets:
@@ -300,6 +325,7 @@ class Assistant:
             p.cone_horizon_s,
             p.fallback_buffer_m,
             p.personal_horizon_s,
+            p.personal_apex,
         )
         active = all_cones.subset(cn.reachable(all_cones, self._max_speed))
         unsafe_p, unsafe_i, ttc = cn.evaluate(vx, vy, active)
@@ -307,7 +333,8 @@ class Assistant:
         # (5) objective, paper eq. 2
         vpx, vpy = to_world(lx[-3], ly[-3], th)
         goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
-        cost = self._objective(idx, vx, vy, u, th, goal_v)
+        w1, w3 = self._weights(state, u)
+        cost = self._objective(idx, vx, vy, u, th, goal_v, w1, w3)
 
         # (4) tiers
         tier: Tier

@@ -21,24 +21,38 @@ def _brute_unsafe(v, rel, apex, radius, horizon, steps=1501):
     return out
 
 
-def _random_cones(rng, m, alpha=1.0):
+def _random_cones(rng, m, alpha=1.0, personal_apex="rvo"):
     rel = rng.uniform(-6, 6, (m, 2))
     vb = rng.uniform(-1.3, 1.3, (m, 2))
     va = rng.uniform(-1, 1, 2)
     rad = rng.uniform(0.3, 0.5, m)
     return cn.build_cones(
-        np.zeros(2), va, rel, vb, rad, np.zeros(m, bool), 0.3, 1.2, 0.45, alpha, 3.0
+        np.zeros(2),
+        va,
+        rel,
+        vb,
+        rad,
+        np.zeros(m, bool),
+        0.3,
+        1.2,
+        0.45,
+        alpha,
+        3.0,
+        personal_apex=personal_apex,
     )
 
 
 def test_unsafe_masks_match_brute_force_on_random_scenes():
     rng = np.random.default_rng(3)
     for trial in range(10):
-        cones = _random_cones(rng, 6, alpha=[1.0, 0.5][trial % 2])
+        apex_kind = ["rvo", "own_motion"][trial // 2 % 2]
+        cones = _random_cones(rng, 6, alpha=[1.0, 0.5][trial % 2], personal_apex=apex_kind)
         v = rng.uniform(-1.5, 1.5, (300, 2))
         up, ui = cn.unsafe_masks(v[:, 0], v[:, 1], cones)
-        bp = _brute_unsafe(v, cones.rel_pos_m, cones.apex_mps, cones.radius_personal_m, 3.0)
         bi = _brute_unsafe(v, cones.rel_pos_m, cones.apex_mps, cones.radius_intimate_m, 3.0)
+        bp = bi | _brute_unsafe(
+            v, cones.rel_pos_m, cones.apex_personal_mps, cones.radius_personal_m, 3.0
+        )
         # sampling at 1 ms can miss grazing contacts: allow a handful of boundary cases
         assert np.count_nonzero(up != bp) <= 2
         assert np.count_nonzero(ui != bi) <= 2
@@ -114,3 +128,27 @@ def test_cone_edges_are_tangent_to_the_disc():
         for e in (left[m], right[m]):
             # distance from p to the edge line through the origin equals R
             assert abs(abs(e[0] * p[1] - e[1] * p[0]) - r) < 1e-9
+
+
+def test_own_motion_personal_cones_do_not_make_the_robot_flee():
+    # someone walks straight at a standing robot from 3 m: with "own_motion" standing still
+    # keeps personal space (it is theirs to keep), driving at them does not; with "rvo" even
+    # standing still enters their personal space
+    args = (
+        np.zeros(2),
+        np.zeros(2),
+        np.array([[3.0, 0.0]]),
+        np.array([[-1.0, 0.0]]),
+        np.array([0.35]),
+        np.zeros(1, bool),
+        0.3,
+        1.2,
+        0.45,
+        0.5,
+        3.0,
+    )
+    own = cn.build_cones(*args, personal_apex="own_motion")
+    rvo = cn.build_cones(*args, personal_apex="rvo")
+    vx, vy = np.array([0.0, 1.0]), np.array([0.0, 0.0])
+    assert list(cn.unsafe_masks(vx, vy, own)[0]) == [False, True]
+    assert list(cn.unsafe_masks(vx, vy, rvo)[0]) == [True, True]

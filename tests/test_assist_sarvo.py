@@ -43,6 +43,9 @@ def _cones_for(a: Assistant, state, decision):
         p.intimate_margin_m,
         p.alpha,
         p.cone_horizon_s,
+        p.fallback_buffer_m,
+        p.personal_horizon_s,
+        p.personal_apex,
     )
 
 
