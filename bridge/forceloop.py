@@ -242,6 +242,7 @@ class ForceLoop:
         self.realtime = realtime
         """Ask for SCHED_FIFO priority for the loop thread (best effort, needs CAP_SYS_NICE)."""
         self.realtime_priority = False
+        self._prev_switch: float | None = None
 
     # --- one iteration -------------------------------------------------------------------
 
@@ -367,7 +368,8 @@ class ForceLoop:
 
     def start(self) -> None:
         """Start the loop thread (the GIL switch interval is shortened for timely wake-ups)."""
-        sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
+        self._prev_switch = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._prev_switch, 0.0001))
         self._thread = threading.Thread(target=self.run, name="force-loop", daemon=True)
         self._thread.start()
 
@@ -376,6 +378,9 @@ class ForceLoop:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
+        if self._prev_switch is not None:  # leave the process as we found it
+            sys.setswitchinterval(self._prev_switch)
+            self._prev_switch = None
 
     @property
     def alive(self) -> bool:
