@@ -161,6 +161,32 @@ def clearances_m(traj: Trajectory) -> np.ndarray:
     return d - traj.robot_radius_m - traj.ped_radius_m[None, :]
 
 
+class EntryCounter:
+    """Entry events into clearance < threshold_m, one sample at a time (the live monitor's
+    running count; `entry_events` is the same rule over a whole trajectory)."""
+
+    def __init__(self, threshold_m: float, hysteresis_m: float = HYSTERESIS_M) -> None:
+        self.threshold_m = threshold_m
+        self.hysteresis_m = hysteresis_m
+        self.count: np.ndarray | None = None
+        self._inside: np.ndarray | None = None
+
+    def update(self, clearance_m: np.ndarray) -> None:
+        """Feed one sample: the (N,) clearances of the pedestrians (m)."""
+        row = np.asarray(clearance_m, dtype=float)
+        if self.count is None or self._inside is None or self.count.shape != row.shape:
+            self.count = np.zeros(row.shape, dtype=np.int64)
+            self._inside = np.zeros(row.shape, dtype=bool)
+        enter = ~self._inside & (row < self.threshold_m)
+        leave = self._inside & (row > self.threshold_m + self.hysteresis_m)
+        self.count += enter
+        self._inside = (self._inside | enter) & ~leave
+
+    @property
+    def total(self) -> int:
+        return 0 if self.count is None else int(self.count.sum())
+
+
 def entry_events(clearance_m: np.ndarray, threshold_m: float, hysteresis_m: float = HYSTERESIS_M):
     """Entries per pedestrian (N,) into clearance < threshold_m with exit at threshold + hysteresis.
 
@@ -169,14 +195,12 @@ def entry_events(clearance_m: np.ndarray, threshold_m: float, hysteresis_m: floa
     c = np.asarray(clearance_m, dtype=float)
     if c.ndim == 1:
         c = c[:, None]
-    count = np.zeros(c.shape[1], dtype=np.int64)
-    inside = np.zeros(c.shape[1], dtype=bool)
+    counter = EntryCounter(threshold_m, hysteresis_m)
+    counter.update(np.full(c.shape[1], np.inf))
     for row in c:
-        enter = ~inside & (row < threshold_m)
-        leave = inside & (row > threshold_m + hysteresis_m)
-        count += enter
-        inside = (inside | enter) & ~leave
-    return count
+        counter.update(row)
+    assert counter.count is not None
+    return counter.count
 
 
 def intrusions(traj: Trajectory, threshold_m: float) -> int:

@@ -85,3 +85,20 @@ def test_pause_freezes_the_world_and_zeroes_the_command():
     assert core.resume().kind == "resume"
     out = core.tick()
     assert out is not None and out.state.command.v_mps == 0.0
+
+
+def test_running_intrusion_counts_follow_the_metric_definition():
+    """The monitor's live counts equal sim.metrics over the same recorded trajectory."""
+    from sim.metrics import Trajectory, intrusions
+
+    core = SessionCore(spec(layout="hall-a", scenario="approach", seed=5))
+    core.start()
+    for i in range(60 * 12):
+        core.command(i + 1, 0.8, 0.0)
+        core.tick()
+    states = [s for s, _, _ in core.trajectory]
+    traj = Trajectory.from_states(states)
+    t = core.telemetry()
+    assert t["intimate_intrusions"] == intrusions(traj, 0.45)
+    assert t["personal_intrusions"] == intrusions(traj, 1.2)
+    assert t["personal_intrusions"] >= 1  # driving straight into the approaching crowd

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from server.live.seam import TickSample, TrialEvent, TrialSpec
+from sim.metrics import INTIMATE_M, PERSONAL_M, EntryCounter
 from sim.state import DT_S, Command, WorldState
 
 Status = Literal["ready", "running", "paused", "finished"]
@@ -45,13 +46,18 @@ class TickOutput:
     finished: bool = False
 
 
+def clearances_m(state: WorldState) -> np.ndarray:
+    """Edge-to-edge distance (m) from the robot to each pedestrian, (N,)."""
+    r = state.robot
+    d = np.hypot(state.ped_pos_m[:, 0] - r.x_m, state.ped_pos_m[:, 1] - r.y_m)
+    return d - state.ped_radius_m - r.radius_m
+
+
 def nearest_clearance_m(state: WorldState) -> float:
     """Edge-to-edge distance from the robot to the nearest pedestrian (inf if none)."""
     if state.n_pedestrians == 0:
         return math.inf
-    r = state.robot
-    d = np.hypot(state.ped_pos_m[:, 0] - r.x_m, state.ped_pos_m[:, 1] - r.y_m)
-    return float(np.min(d - state.ped_radius_m - r.radius_m))
+    return float(np.min(clearances_m(state)))
 
 
 class SessionCore:
@@ -79,6 +85,9 @@ class SessionCore:
         self.started_tick: int | None = None
         self._contacts: frozenset[tuple[str, str]] = frozenset()
         self.trajectory: list[tuple[WorldState, Command, Command]] = []
+        # Running intrusion counts for the live monitor (same rule as sim.metrics).
+        self.intimate = EntryCounter(INTIMATE_M)
+        self.personal = EntryCounter(PERSONAL_M)
 
     # -- inputs ------------------------------------------------------------------------
     def command(self, seq: int, x: float, y: float) -> None:
@@ -134,7 +143,10 @@ class SessionCore:
             return out
         self.trial_clock_s = (state.tick - (self.started_tick or 0)) * DT_S
         self.trajectory.append((state, u_op, decision.v_opt))
-        out.sample = self._sample(state, decision)
+        clearance = clearances_m(state)
+        self.intimate.update(clearance)
+        self.personal.update(clearance)
+        out.sample = self._sample(state, decision, clearance)
         out.events.extend(self._contact_events(state))
         limit = self.spec.time_limit_s
         if state.goal_reached and self.spec.phase != "familiarization":
@@ -159,7 +171,7 @@ class SessionCore:
             for k, i in sorted(new)
         ]
 
-    def _sample(self, state: WorldState, decision: Any) -> TickSample:
+    def _sample(self, state: WorldState, decision: Any, clearance: np.ndarray) -> TickSample:
         r = state.robot
         return TickSample(
             tick=state.tick - (self.started_tick or 0),
@@ -176,7 +188,7 @@ class SessionCore:
             tier=decision.tier,
             force_x_n=float(decision.force[0]) if self.spec.haptic else 0.0,
             force_y_n=float(decision.force[1]) if self.spec.haptic else 0.0,
-            nearest_clearance_m=nearest_clearance_m(state),
+            nearest_clearance_m=float(clearance.min()) if clearance.size else math.inf,
             guidance_visible=bool(decision.guidance_visible),
             ped_pos_m=state.ped_pos_m.astype(np.float32),
             ped_vel_mps=state.ped_vel_mps.astype(np.float32),
@@ -213,4 +225,6 @@ class SessionCore:
             "steering_bars": [round(float(b), 3) for b in d.steering_bars],
             "force": [round(float(f), 3) for f in d.force] if self.spec.haptic else [0.0, 0.0],
             "nearest_clearance_m": round(min(nearest_clearance_m(self.state), 99.0), 3),
+            "intimate_intrusions": self.intimate.total,
+            "personal_intrusions": self.personal.total,
         }
