@@ -11,6 +11,7 @@ import asyncio
 import csv
 import io
 import os
+import re
 import shutil
 import threading
 import zipfile
@@ -95,6 +96,26 @@ def test_dashboard_end_to_end(tmp_path):
         expect(page.get_by_role("heading", name="Studies")).to_be_visible()
         expect(page.locator("#who")).to_have_text(DEMO_USERNAME)
         page.screenshot(path=shots / "02_studies.png", full_page=True)
+
+        # create a study from the demo template and edit it (not locked: no participant yet)
+        page.get_by_label("Name of the new study").fill("pilot from template")
+        page.get_by_role("button", name="Create study").click()
+        expect(page.get_by_role("heading", name="pilot from template (version 1)")).to_be_visible()
+        page.get_by_text("Configuration (editable)").click()
+        config = page.get_by_label("Configuration (JSON)")
+        text = config.input_value()
+        assert '"learning_trials": 12' in text
+        config.fill(text.replace('"learning_trials": 12', '"learning_trials": 7'))
+        page.get_by_role("button", name="Save", exact=True).click()
+        expect(page.locator("#config-form .error")).to_contain_text("learning_trials")
+        config.fill(text.replace('"learning_trials": 12', '"learning_trials": 6'))
+        page.get_by_role("button", name="Save", exact=True).click()
+        expect(page.locator("#flash")).to_have_text("Configuration saved.")
+        page.get_by_text("Configuration (editable)").click()
+        expect(page.get_by_label("Configuration (JSON)")).to_have_value(
+            re.compile(r'"learning_trials": 6')
+        )
+        page.get_by_role("link", name="Studies").click()
 
         # enrol a participant in the demo study
         page.get_by_role("link", name="demo: multimodal shared autonomy (paper)").click()

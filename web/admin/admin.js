@@ -18,6 +18,7 @@ const nav = document.getElementById("nav");
 let user = null;
 let cleanup = [];
 let loadingTimer = null;
+let navSeq = 0; // incremented by every navigation; a view renders only if still current
 
 // ---------------------------------------------------------------- helpers
 
@@ -223,6 +224,7 @@ async function logout() {
 // ---------------------------------------------------------------- studies
 
 async function studiesView() {
+  const nav = navSeq;
   const studies = await api("GET", "/api/admin/studies");
   const rows = studies.map((s) =>
     h(
@@ -280,6 +282,7 @@ async function studiesView() {
       err.textContent = errorText(ex);
     }
   });
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     "Studies",
     table("Every study version", ["Name", "Version", "Configuration", "Participants", "Created", ""], rows),
@@ -291,6 +294,7 @@ async function studiesView() {
 // ---------------------------------------------------------------- one study
 
 async function studyView(id) {
+  const nav = navSeq;
   const [study, people] = await Promise.all([
     api("GET", `/api/admin/studies/${id}`),
     api("GET", `/api/admin/studies/${id}/participants`),
@@ -362,6 +366,7 @@ async function studyView(id) {
       cfgErr.textContent = errorText(ex);
     }
   });
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     `${study.name} (version ${study.version})`,
     h(
@@ -431,6 +436,7 @@ const METRIC_COLUMNS = [
 ];
 
 async function participantView(id) {
+  const nav = navSeq;
   const d = await api("GET", `/api/admin/participants/${id}/drilldown`);
   const p = d.participant;
   const refresh = () => participantView(id);
@@ -504,6 +510,7 @@ async function participantView(id) {
       say(errorText(ex), "error");
     }
   });
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     `Participant ${p.code}`,
     h(
@@ -553,6 +560,7 @@ async function participantView(id) {
 // ---------------------------------------------------------------- live monitor
 
 async function liveView() {
+  const nav = navSeq;
   const watching = new Map();
   const list = h("div", { id: "live-sessions", "aria-live": "polite" });
   const monitors = h("div", { id: "monitors" });
@@ -610,6 +618,7 @@ async function liveView() {
     );
   }
 
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page("Live monitor", h("p", { class: "hint" }, "Every session with a connected participant. Watch one to see the participant's camera, the top-down view and the live measures."), list, monitors);
   await refresh();
   const timer = setInterval(() => !stopped && refresh(), 2000);
@@ -623,6 +632,7 @@ async function liveView() {
 // ---------------------------------------------------------------- results
 
 async function resultsView(id) {
+  const nav = navSeq;
   const [study, res, people] = await Promise.all([
     api("GET", `/api/admin/studies/${id}`),
     api("GET", `/api/admin/studies/${id}/results`),
@@ -650,6 +660,7 @@ async function resultsView(id) {
     "Computed from every version of this study, without withdrawn or replaced participants; objective measures are the per-participant means over the completed testing trials. Statistics as R's friedman.test and pairwise.wilcox.test (paired, Bonferroni).",
   );
   if (!res.available) {
+    if (nav !== navSeq) return; // a newer page was opened meanwhile
     page(`Results: ${study.name}`, h("p", { class: "empty", id: "no-results" }, `No results yet: ${res.message}.`), h("div", { class: "toolbar" }, exportButton(id)), drill);
     return;
   }
@@ -688,6 +699,7 @@ async function resultsView(id) {
   const pmRows = Object.entries(pm).map(([k, m]) =>
     h("tr", {}, h("th", { scope: "row" }, m.label || k), h("td", { class: "num" }, num(m.mean, 2)), h("td", { class: "num" }, num(m.sd, 2)), h("td", { class: "num" }, m.n)),
   );
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     `Results: ${study.name}`,
     intro,
@@ -703,10 +715,12 @@ async function resultsView(id) {
 // ---------------------------------------------------------------- replay
 
 async function replayView(uid) {
+  const nav = navSeq;
   const data = await api("GET", `/api/admin/trials/${encodeURIComponent(uid)}/replay`);
   const t = data.trial;
   const layout = await api("GET", `/api/admin/layouts/${encodeURIComponent(t.layout)}`);
   const m = t.metrics || {};
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     `Replay: ${t.phase} trial ${t.index + 1}/${t.total}, ${t.condition}`,
     h(
@@ -725,6 +739,7 @@ async function replayView(uid) {
 // ---------------------------------------------------------------- audit log
 
 async function auditView() {
+  const nav = navSeq;
   const body = h("tbody", {});
   const status = h("p", { id: "chain" });
   const more = h("button", { type: "button" }, "Load older entries");
@@ -754,6 +769,7 @@ async function auditView() {
     more.hidden = r.entries.length < 100 || oldest <= 1;
   }
   more.addEventListener("click", load);
+  if (nav !== navSeq) return; // a newer page was opened meanwhile
   page(
     "Audit log",
     status,
@@ -782,6 +798,7 @@ const ROUTES = [
 ];
 
 async function route() {
+  navSeq += 1;
   for (const f of cleanup) f();
   cleanup = [];
   const hash = location.hash || "#/studies";
