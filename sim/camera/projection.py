@@ -99,13 +99,12 @@ def _rotate(rot: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray | fl
 def clip_polygon_near(cam: np.ndarray, near_m: float) -> np.ndarray:
     """Clip a polygon (M, 3) in camera coordinates to z >= near_m (Sutherland-Hodgman against
     one plane; any simple polygon, convex or not). Returns (K, 3), K = 0 when fully behind."""
-    z = cam[:, 2]
-    inside = z >= near_m
-    if inside.all():
+    pts = cam.tolist()  # small polygons: plain floats beat numpy calls
+    n_in = sum(1 for p in pts if p[2] >= near_m)
+    if n_in == len(pts):
         return cam
-    if not inside.any():
+    if n_in == 0:
         return cam[:0]
-    pts = cam.tolist()  # small polygons: plain floats beat per-vertex numpy calls
     m = len(pts)
     out: list[list[float]] = []
     for i in range(m):

@@ -445,8 +445,21 @@ class Scene:
         info.boxes = sorted(self._box_ids[j] for j in set(tid[tag == TAG_BOX].tolist()))
         info.goal_visible = bool((tag == TAG_GOAL).any())
         if people is not None:
-            umin, vmin, umax, vmax = boxes
-            n_static, k_parts = st.owner.shape[0], len(PERSON_LENS)
+            rows = slice(st.owner.shape[0], st.owner.shape[0] + n * len(PERSON_LENS))
+            ped_box = [
+                tuple(b)
+                for b in np.stack(
+                    [
+                        boxes[0][rows].reshape(n, -1).min(axis=1),
+                        boxes[1][rows].reshape(n, -1).min(axis=1),
+                        boxes[2][rows].reshape(n, -1).max(axis=1),
+                        boxes[3][rows].reshape(n, -1).max(axis=1),
+                    ],
+                    axis=1,
+                )
+                .astype(int)
+                .tolist()
+            ]
             ids = np.asarray(state.ped_ids).reshape(-1)
             seen: set[int] = set()
             for i in tid[tag == TAG_PED].tolist():  # drawing order: farthest first
@@ -455,13 +468,7 @@ class Scene:
                 seen.add(i)
                 pid = int(ids[i])
                 info.pedestrians.append(pid)
-                r0 = n_static + i * k_parts
-                info.ped_bbox_px[pid] = (
-                    int(umin[r0 : r0 + k_parts].min()),
-                    int(vmin[r0 : r0 + k_parts].min()),
-                    int(umax[r0 : r0 + k_parts].max()),
-                    int(vmax[r0 : r0 + k_parts].max()),
-                )
+                info.ped_bbox_px[pid] = ped_box[i]
                 info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
         return img, info
 
@@ -572,12 +579,8 @@ class Scene:
                     skipped.append(i)
                     continue
                 uv = view.project(clipped)
-                if (
-                    uv[:, 0].max() < 0
-                    or uv[:, 0].min() > p.width_px
-                    or uv[:, 1].max() < 0
-                    or uv[:, 1].min() > p.height_px
-                ):
+                us, vs = uv[:, 0].tolist(), uv[:, 1].tolist()  # a few points: plain floats
+                if max(us) < 0 or min(us) > p.width_px or max(vs) < 0 or min(vs) > p.height_px:
                     skipped.append(i)
                     continue
                 poly = np.clip(uv * 16.0, -(2**26), 2**26).astype(np.int32)
