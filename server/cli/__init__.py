@@ -10,6 +10,7 @@ from server.cli import (  # noqa: F401  (imported for their registrations)
     bridge_cmd,
     dev_cmd,
     export_cmd,
+    pilot_cmd,
     render_cmd,
     serve_cmd,
     sim_cmd,
