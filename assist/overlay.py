@@ -69,15 +69,25 @@ class OverlayReport:
 def _ribbon(path: np.ndarray, width_m: float) -> np.ndarray | None:
     """A floor polygon (2K, 2) of width `width_m` around a polyline (K, 2)."""
     pts = np.asarray(path, dtype=np.float64).reshape(-1, 2)
-    keep = np.concatenate([[True], np.any(np.abs(np.diff(pts, axis=0)) > 1e-6, axis=1)])
-    pts = pts[keep]
     if pts.shape[0] < 2:
         return None
     d = np.empty_like(pts)
     d[1:-1] = pts[2:] - pts[:-2]
     d[0], d[-1] = pts[1] - pts[0], pts[-1] - pts[-2]
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    normal = np.stack([-d[:, 1], d[:, 0]], axis=1) * (0.5 * width_m)
+    length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+    if length.max() < 1e-9:
+        return None  # a standing robot's path: a point
+    # Repeated points (a stop mid-path) borrow the last good direction.
+    ok = length > 1e-9
+    if not ok.all():
+        idx = np.maximum.accumulate(np.where(ok, np.arange(len(ok)), 0))
+        first = int(np.argmax(ok))
+        idx[:first] = first
+        d, length = d[idx], length[idx]
+    k = (0.5 * width_m) / length
+    normal = np.empty_like(d)
+    normal[:, 0] = -d[:, 1] * k
+    normal[:, 1] = d[:, 0] * k
     return np.vstack([pts + normal, (pts - normal)[::-1]])
 
 
@@ -104,14 +114,44 @@ def _footprint_px(params: CameraParams, radius_m: float, ahead_m: float) -> list
     return out
 
 
-def _fill_floor(img: np.ndarray, view: CameraView, poly: np.ndarray | None, bgr) -> None:
-    """Fill a floor polygon (K, 2), clipped at the near plane, in perspective."""
-    if poly is None:
+def _fill_path(img: np.ndarray, view: CameraView, path: np.ndarray, width_m: float, bgr) -> None:
+    """Paint a path (K, 2) on the floor as a ribbon in perspective. The path is first cut to
+    its pieces beyond the near plane (with a margin for the ribbon's width), so the ribbon
+    itself needs no clipping."""
+    pts = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] < 2:
         return
-    cam = clip_polygon_near(view.floor_to_camera(poly), view.params.near_m)
-    if cam.shape[0] >= 3:
-        pts = np.clip(view.project(cam) * 16.0, -(2**26), 2**26).astype(np.int32)
-        cv2.fillPoly(img, [pts], bgr, cv2.LINE_8, 4)
+    near = view.params.near_m + width_m
+    z = view.floor_to_camera(pts)[:, 2]
+    inside = z >= near
+    if inside.all():
+        pieces = [pts]
+    else:
+        pieces = []
+        flags = inside.tolist()
+        zl = z.tolist()
+        cur: list[np.ndarray] = []
+        for i in range(len(flags)):
+            if i > 0 and flags[i] != flags[i - 1]:
+                t = (near - zl[i - 1]) / (zl[i] - zl[i - 1])
+                cut = pts[i - 1] + t * (pts[i] - pts[i - 1])
+                if flags[i]:
+                    cur = [cut]
+                else:
+                    cur.append(cut)
+                    pieces.append(np.array(cur))
+                    cur = []
+            if flags[i]:
+                cur.append(pts[i])
+        if len(cur) >= 2:
+            pieces.append(np.array(cur))
+    for piece in pieces:
+        poly = _ribbon(piece, width_m)
+        if poly is None:
+            continue
+        cam = view.floor_to_camera(poly)
+        cam[:, 2] = np.maximum(cam[:, 2], view.params.near_m)
+        cv2.fillPoly(img, [(view.project(cam) * 16.0).astype(np.int32)], bgr, cv2.LINE_8, 4)
 
 
 def draw_overlays(
@@ -136,10 +176,10 @@ def draw_overlays(
         cv2.fillPoly(img, polys, BLUE_BGR, cv2.LINE_8, 4)
         report.drawn.append("footprint")
     if decision is not None and "operator_path" in ov:
-        _fill_floor(img, view, _ribbon(decision.operator_path, s.path_width_m), GREEN_BGR)
+        _fill_path(img, view, decision.operator_path, s.path_width_m, GREEN_BGR)
         report.drawn.append("operator_path")
     if decision is not None and "guidance_path" in ov and decision.guidance_visible:
-        _fill_floor(img, view, _ribbon(decision.guidance_path, s.path_width_m), RED_BGR)
+        _fill_path(img, view, decision.guidance_path, s.path_width_m, RED_BGR)
         report.drawn.append("guidance_path")
 
     h, w_px = img.shape[:2]
