@@ -122,6 +122,7 @@ async def _measure(runner: BridgeRunner, duration_s: float, result: dict) -> Non
         setpoint_age_ms_p99=round(_pct(ages, 0.99), 3) if ages else None,
         loop_step_us_median=round(statistics.median(loop.step_s.copy()) * 1e6, 1),
         realtime_priority=loop.realtime_priority,
+        network_realtime_priority=runner.network_realtime,
         ticks_used=len(ages),
         states_sent=runner.client.stats.states_sent,
     )

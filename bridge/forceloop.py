@@ -39,12 +39,17 @@ SMOOTH_TAU_S = 0.020
 """Time constant of the first-order filter on v_opt (one server tick is 16.7 ms)."""
 GRIP_DEBOUNCE_S = 0.030
 REOPEN_EVERY_S = 1.0
+LOOP_PRIORITY = 10
+"""SCHED_FIFO priority of the force loop thread (the network thread gets a lower one)."""
+NETWORK_PRIORITY = 5
 
 
-def _try_realtime_priority(priority: int = 10) -> bool:
-    """Put the calling thread in SCHED_FIFO (Linux); False where not permitted."""
+def try_realtime_priority(priority: int = 10) -> bool:
+    """Put the calling thread in SCHED_FIFO (Linux; children forked later get the normal
+    policy back); False where not permitted (needs CAP_SYS_NICE or an rtprio limit)."""
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
     except (AttributeError, OSError):
         return False
     return True
@@ -324,7 +329,7 @@ class ForceLoop:
     def run(self) -> None:
         """Loop until `stop()`; the device is left at zero force and closed whatever happens."""
         if self.realtime:
-            self.realtime_priority = _try_realtime_priority()
+            self.realtime_priority = try_realtime_priority(LOOP_PRIORITY)
         try:
             next_t = self._clock()
             last = None

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from bridge.client import BridgeClient, HttpBridgeClient, command_url, device_url
 from bridge.devices import open_device
 from bridge.devices.base import Device, DeviceError
-from bridge.forceloop import ForceLoop, SetpointBox
+from bridge.forceloop import NETWORK_PRIORITY, ForceLoop, SetpointBox, try_realtime_priority
 from bridge.mapping import MappingParams
 from bridge.protocol import DeviceHello
 
@@ -79,6 +79,7 @@ class BridgeRunner:
             send_hz=opts.send_hz,
         )
         self._last_iter = 0
+        self.network_realtime = False
         self._last_t = time.monotonic()
 
     def start(self) -> None:
@@ -121,7 +122,12 @@ class BridgeRunner:
         }
 
     async def serve(self, stop: asyncio.Event, json_lines: bool | None = None) -> None:
-        """Run the client (and the status printer unless json_lines is None) until `stop`."""
+        """Run the client (and the status printer unless json_lines is None) until `stop`.
+
+        With `realtime`, the calling (network) thread asks for SCHED_FIFO below the force
+        loop's priority, so ticks are picked up at once on a busy machine."""
+        if self.opts.realtime:
+            self.network_realtime = try_realtime_priority(NETWORK_PRIORITY)
         tasks = [asyncio.create_task(self.client.run(stop))]
         if json_lines is not None:
             tasks.append(asyncio.create_task(self._print_status(stop, json_lines)))
