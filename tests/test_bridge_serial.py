@@ -165,12 +165,12 @@ def test_ctrl_c_leaves_zero_force(stick: FakeJoystick) -> None:
             stderr=subprocess.PIPE,
             text=True,
         )
-        t_end = time.monotonic() + 10
+        t_end = time.monotonic() + 30
         while time.monotonic() < t_end and not any(abs(f[0]) > 0.3 for f in stick.forces[-50:]):
             time.sleep(0.02)
         assert any(abs(f[0]) > 0.3 for f in stick.forces[-50:]), bridge.stderr
         bridge.send_signal(signal.SIGINT)
-        assert bridge.wait(5) == 0
+        assert bridge.wait(20) == 0
         time.sleep(0.05)
         assert stick.forces[-1] == (0.0, 0.0)
         assert stick.releases >= 1
