@@ -129,7 +129,7 @@ class BridgeClient:
             started = time.monotonic()
             try:
                 await self._serve_once(stop)
-            except (OSError, WebSocketException, TimeoutError) as exc:
+            except (OSError, WebSocketException, TimeoutError, ValueError) as exc:
                 self.stats.last_error = f"{type(exc).__name__}: {exc}"
                 if isinstance(exc, InvalidStatus):
                     self.stats.last_error = f"server refused: HTTP {exc.response.status_code}"
