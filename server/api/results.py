@@ -82,7 +82,7 @@ def results(study_id: int, db: Session = Depends(get_db)) -> dict[str, Any]:
         return {
             "available": False,
             "study": s.name,
-            "message": "no completed testing trial, answer or ranking yet",
+            "message": "no completed testing trial, answer or ranking",
         }
     return {
         "available": True,

@@ -115,6 +115,16 @@ function linkField(p) {
   return h("span", { class: "linkfield" }, input, button);
 }
 
+/** A protocol step id ("learning:3", "questionnaire:2", "ranking:cooperation") in words. */
+function humanStep(id) {
+  const [kind, arg] = id.split(":");
+  if (kind === "familiarization") return "familiarization drive";
+  if (kind === "learning" || kind === "testing") return `${kind} trial ${Number(arg) + 1}`;
+  if (kind === "questionnaire") return `questionnaire after block ${Number(arg) + 1}`;
+  if (kind === "ranking") return `ranking: ${arg.replaceAll("_", " ")}`;
+  return kind.replaceAll("_", " ");
+}
+
 function progressCell(p) {
   const pr = p.progress;
   return h(
@@ -122,7 +132,7 @@ function progressCell(p) {
     { class: "progress" },
     h("progress", { value: pr.done, max: pr.steps, "aria-label": `progress of ${p.code}` }),
     ` ${pr.done}/${pr.steps}`,
-    pr.current_step ? h("span", { class: "step" }, ` · ${pr.current_step}`) : null,
+    pr.current_step ? h("span", { class: "step" }, ` · ${humanStep(pr.current_step)}`) : null,
     pr.on_break ? h("span", { class: "badge" }, "on a break") : null,
   );
 }

@@ -180,6 +180,14 @@ export function replayPlayer(layout, data) {
       requestAnimationFrame(step);
     }
   }
+  function seek(tS) {
+    setPlaying(false);
+    const t0 = n ? s.t_s[0] : 0;
+    index = 0;
+    while (index < n - 1 && s.t_s[index + 1] <= tS + 1e-9) index++;
+    clock = n ? s.t_s[index] - t0 : 0;
+    draw();
+  }
   play.addEventListener("click", () => setPlaying(!playing));
   slider.addEventListener("input", () => {
     index = Number(slider.value);
@@ -191,7 +199,7 @@ export function replayPlayer(layout, data) {
     "table",
     { class: "data compact" },
     h("caption", {}, "Events"),
-    h("thead", {}, h("tr", {}, h("th", {}, "t (s)"), h("th", {}, "kind"), h("th", {}, "detail"))),
+    h("thead", {}, h("tr", {}, h("th", {}, "t (s), go to"), h("th", {}, "kind"), h("th", {}, "detail"))),
     h(
       "tbody",
       {},
@@ -200,7 +208,20 @@ export function replayPlayer(layout, data) {
             h(
               "tr",
               {},
-              h("td", {}, num(e.t_s, 2)),
+              h(
+                "td",
+                {},
+                h(
+                  "button",
+                  {
+                    type: "button",
+                    class: "small",
+                    "aria-label": `Go to ${e.kind} at ${num(e.t_s, 2)} s`,
+                    onclick: () => seek(e.t_s),
+                  },
+                  num(e.t_s, 2),
+                ),
+              ),
               h("td", {}, e.kind),
               h("td", { class: "mono" }, JSON.stringify(e.detail)),
             ),
