@@ -13,23 +13,24 @@ from server.cli.app import app, bench_app, print_json
 
 
 def simulate_to(layout: str, scenario: str, seed: int, at_s: float) -> tuple[Any, Any, Any, Any]:
-    """Run a trial with the built-in path operator (shortest path, pure pursuit) up to `at_s`,
+    """Run a trial with the built-in `sim.operator.PathOperator` (pure pursuit along the
+    shortest path) up to `at_s`,
     the assistant deciding every tick; the robot executes the operator's command (the scripted
     operator ignores the cues). Returns (world, state, decision, assistant) at that time (or
     at the goal if it is reached earlier)."""
     from assist.sarvo import Assistant
-    from sim.paths import path_operator
+    from sim.operator import PathOperator
     from sim.world import World
 
     world = World()
     state = world.reset(layout, scenario, seed)
     assistant = Assistant(world.layout)
-    operator = path_operator(world.layout)
+    operator = PathOperator(world.layout)
     while state.t_s < at_s - 1e-9 and not state.goal_reached:
-        u = operator.command(state.robot)
+        u = operator.command(state)
         assistant.decide(state, u)
         state = world.step(u)
-    decision = assistant.decide(state, operator.command(state.robot))
+    decision = assistant.decide(state, operator.command(state))
     return world, state, decision, assistant
 
 
