@@ -461,6 +461,13 @@ class Scene:
                 .tolist()
             ]
             ids = np.asarray(state.ped_ids).reshape(-1)
+            shirt_i = PERSON_COLOURS.index("shirt")
+            shirts = [
+                tuple(c)
+                for c in np.clip(haze_many(people["bgr"][:, shirt_i], people["depth"]), 0, 255)
+                .astype(int)
+                .tolist()
+            ]
             seen: set[int] = set()
             for i in tid[tag == TAG_PED].tolist():  # drawing order: farthest first
                 if i in seen:
@@ -469,7 +476,7 @@ class Scene:
                 pid = int(ids[i])
                 info.pedestrians.append(pid)
                 info.ped_bbox_px[pid] = ped_box[i]
-                info.ped_shirt_bgr[pid] = haze(people["bgr"][i, 2], float(people["depth"][i]))
+                info.ped_shirt_bgr[pid] = shirts[i]
         return img, info
 
     def _draw_decals(
