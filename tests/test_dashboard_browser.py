@@ -119,6 +119,7 @@ def test_dashboard_end_to_end(tmp_path):
 
         # enrol a participant in the demo study
         page.get_by_role("link", name="demo: multimodal shared autonomy (paper)").click()
+        expect(page.locator("#participants caption")).to_contain_text("Participants (")
         rows = page.locator("#participants tbody tr[data-code]")
         before = rows.count()
         page.get_by_role("button", name="Enrol a participant").click()
@@ -130,6 +131,22 @@ def test_dashboard_end_to_end(tmp_path):
         token = link.rstrip("/").split("/")[-1]
         assert link.startswith(srv.base_url) and len(token) > 20
         expect(row).to_contain_text("enrolled")
+
+        # withdraw another participant with a reason and enrol a replacement (same Williams row)
+        page.get_by_role("button", name="Enrol a participant").click()
+        expect(rows).to_have_count(before + 2)
+        other = rows.nth(before + 1)
+        other_code = other.get_attribute("data-code")
+        other_row = other.locator("td").nth(2).inner_text()
+        other.get_by_role("button", name="Withdraw").click()
+        page.get_by_label("Reason for the withdrawal").fill("did not show up")
+        page.get_by_role("button", name="Confirm").click()
+        other = page.locator(f"#participants tr[data-code='{other_code}']")
+        expect(other).to_contain_text("withdrawn")
+        other.get_by_role("button", name="Enrol a replacement").click()
+        expect(rows).to_have_count(before + 3)
+        expect(page.locator("#flash")).to_contain_text(f"replaces {other_code}")
+        assert rows.nth(before + 2).locator("td").nth(2).inner_text() == other_row
         page.screenshot(path=shots / "03_study.png", full_page=True)
 
         # the participant consents, finishes familiarization and drives learning trial 1

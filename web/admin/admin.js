@@ -309,12 +309,19 @@ async function studyView(id) {
     api("GET", `/api/admin/studies/${id}`),
     api("GET", `/api/admin/studies/${id}/participants`),
   ]);
+  const codes = new Map(people.map((p) => [p.id, p.code]));
+  const relation = (p) =>
+    p.replaced_by_id
+      ? h("div", { class: "reason" }, `by ${codes.get(p.replaced_by_id) ?? p.replaced_by_id}`)
+      : p.replaces_id
+        ? h("div", { class: "reason" }, `replaces ${codes.get(p.replaces_id) ?? p.replaces_id}`)
+        : null;
   const rows = people.map((p) =>
     h(
       "tr",
       { "data-code": p.code },
       h("td", {}, h("a", { href: `#/participant/${p.id}` }, p.code)),
-      h("td", {}, statusBadge(p.status)),
+      h("td", {}, statusBadge(p.status), relation(p)),
       h("td", {}, p.williams_row),
       h("td", { class: "order" }, p.block_order.join(" → ")),
       h("td", {}, progressCell(p)),
