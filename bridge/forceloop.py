@@ -5,8 +5,8 @@ Every iteration (paced by `time.sleep` against absolute deadlines, never a spin-
 2. the latest server tick gives v_opt (smoothed against setpoint steps, tau about 20 ms);
 3. F = Kp (v_opt - u_op) (plus a weak centring spring), saturated by scaling the vector;
 4. F is multiplied by the safety gains: zero unless the server says a haptic condition is
-   running, ramped in over 0.1 s after enabling, ramped to zero by the watchdog when no tick
-   came for 200 ms, and cut at once when the transport reports an error;
+   running, ramped in over 0.1 s after enabling, ramped by the watchdog to reach zero when no
+   tick came for 200 ms (over its last 25 ms), and cut at once on a transport error;
 5. the device renders F and returns the next handle state.
 
 The network side (`bridge.client`) only touches the `SetpointBox` and reads `LoopOutput`.
@@ -30,8 +30,9 @@ from bridge.protocol import DEFAULT_CONFIG, ServerConfig, ServerTick
 
 LOOP_HZ = 1000.0
 WATCHDOG_S = 0.200
-"""No tick for this long: the force ramps to zero."""
-WATCHDOG_RAMP_S = 0.030
+"""No tick for this long: the force is zero (ramped down over the WATCHDOG_RAMP_S before, so
+that jitter of the last tick still leaves the force at zero well within 250 ms)."""
+WATCHDOG_RAMP_S = 0.025
 """Duration of the watchdog's ramp to zero."""
 ENABLE_RAMP_S = 0.100
 """Force fades in over this time when haptics switch on (or after a reconnect)."""
@@ -103,10 +104,13 @@ class SetpointBox:
 
 
 def watchdog_gain(age_s: float) -> float:
-    """1 up to WATCHDOG_S without a tick, then a linear ramp to 0 over WATCHDOG_RAMP_S."""
-    if age_s <= WATCHDOG_S:
+    """1 until WATCHDOG_S - WATCHDOG_RAMP_S without a tick, then linear to 0 at WATCHDOG_S."""
+    start = WATCHDOG_S - WATCHDOG_RAMP_S
+    if age_s <= start:
         return 1.0
-    return max(0.0, 1.0 - (age_s - WATCHDOG_S) / WATCHDOG_RAMP_S)
+    if age_s >= WATCHDOG_S:
+        return 0.0
+    return max(0.0, 1.0 - (age_s - start) / WATCHDOG_RAMP_S)
 
 
 @dataclass(frozen=True, slots=True)

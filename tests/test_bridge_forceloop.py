@@ -61,11 +61,11 @@ def run_for(loop: ForceLoop, clock: Clock, seconds: float, box=None, feed=None) 
 
 def test_watchdog_gain_shape() -> None:
     assert watchdog_gain(0.0) == 1.0
-    assert watchdog_gain(WATCHDOG_S) == 1.0
-    assert 0.0 < watchdog_gain(WATCHDOG_S + WATCHDOG_RAMP_S / 2) < 1.0
-    assert watchdog_gain(WATCHDOG_S + WATCHDOG_RAMP_S) == 0.0
+    assert watchdog_gain(WATCHDOG_S - WATCHDOG_RAMP_S) == 1.0
+    assert 0.0 < watchdog_gain(WATCHDOG_S - WATCHDOG_RAMP_S / 2) < 1.0
+    assert watchdog_gain(WATCHDOG_S) == 0.0
     assert watchdog_gain(10.0) == 0.0
-    assert WATCHDOG_S + WATCHDOG_RAMP_S <= 0.25
+    assert WATCHDOG_S == 0.2 and 0.0 < WATCHDOG_RAMP_S <= 0.05
 
 
 def test_force_is_zero_until_a_haptic_condition_runs() -> None:
@@ -121,12 +121,12 @@ def test_watchdog_ramps_to_zero_without_ticks() -> None:
     while clock.t < last_tick_t + 0.5:
         clock.t += 0.001
         out = loop.step(clock.t)
-        if clock.t - last_tick_t < WATCHDOG_S - 0.002:
+        if clock.t - last_tick_t < WATCHDOG_S - WATCHDOG_RAMP_S - 0.002:
             assert out.gain == 1.0
         if out.fx_n == 0.0 and out.fy_n == 0.0 and zero_at is None:
             zero_at = clock.t
     assert zero_at is not None
-    assert WATCHDOG_S <= zero_at - last_tick_t <= WATCHDOG_S + WATCHDOG_RAMP_S + 0.002
+    assert WATCHDOG_S - WATCHDOG_RAMP_S <= zero_at - last_tick_t <= WATCHDOG_S + 0.002
     assert dev.force_n == (0.0, 0.0)
 
 
