@@ -366,6 +366,9 @@ class SimParticipant:
                 "total": trial.get("total"),
                 "condition": trial.get("condition"),
                 "trial_time_s": metrics.get("trial_time_s"),
+                "collisions": metrics.get("collisions"),
+                "replans": op.replans,
+                "recoveries": op.recoveries,
             }
         )
 

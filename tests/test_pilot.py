@@ -1,0 +1,259 @@
+"""Simulated pilots: the operator and response models, and `socnav pilot` end to end.
+
+The end-to-end tests run the real thing: `socnav pilot` starts (or is pointed at) a
+`socnav serve` process, the simulated participants are separate OS processes speaking HTTP,
+the session websocket and (in haptic conditions) the bridge's device channel; then
+`socnav analyze --study` reads the same database.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from server.live.core import SessionCore
+from server.live.seam import TrialSpec
+from server.pilot.operator import (
+    Observation,
+    Operator,
+    OperatorParams,
+    hand_stiffness_npm,
+    predict_pose,
+)
+from server.pilot.participant import condition_cues
+from server.pilot.responses import ResponseModel
+from sim.layout import load_layout
+from sim.state import Command
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _obs(**kw) -> Observation:
+    base = dict(t_s=0.0, x_m=1.5, y_m=6.0, theta_rad=0.0, v_mps=0.0, omega_radps=0.0)
+    return Observation(**{**base, **kw})
+
+
+def _drive(layout: str, scenario: str, condition: str, cue, seed: int = 3) -> tuple[bool, float]:
+    """Closed loop on a SessionCore with telemetry every 20 ticks (30 Hz wall at speed 10)."""
+    spec = TrialSpec(
+        uid="t",
+        phase="testing",
+        index=0,
+        total=1,
+        block=0,
+        condition=condition,
+        haptic=False,
+        overlays=frozenset(),
+        layout=layout,
+        scenario=scenario,
+        seed=seed,
+    )
+    core = SessionCore(spec)
+    op = Operator(core.layout, OperatorParams(), seed=seed)
+    core.start()
+    last = Command()
+    for n in range(60 * 90):
+        if n % 20 == 0:
+            op.perceive(Observation.from_telemetry(core.telemetry()), last)
+        if n % 6 == 0:
+            last = op.command(core.state.t_s, cue)
+            core.command(n, *op.axes(last))
+        if core.tick().finished:
+            break
+    return core.state.goal_reached, core.trial_clock_s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["hall-a", "hall-b"])
+def test_operator_reaches_the_goal_around_the_tables(layout):
+    reached, t_s = _drive(layout, "crossing", "V-B", "bars")
+    assert reached, f"{layout}: goal not reached in {t_s:.1f} s"
+    # About 18 m of path at 0.9 m/s: well under a minute.
+    assert t_s < 60.0
+
+
+def test_operator_plans_around_the_middle_table_row():
+    hall = load_layout("hall-a")
+    op = Operator(hall, OperatorParams(), seed=1)
+    op.perceive(_obs(), Command())
+    path = op.follower.path
+    assert len(path) > 2  # not the straight line through the tables
+    # Every path point keeps the robot clear of the tables (y = 5.6..6.4 in the middle row).
+    mid = (path[:, 0] > 5.6) & (path[:, 0] < 15.2)
+    assert np.all(np.abs(path[mid, 1] - 6.0) > 0.4 + 0.3)
+
+
+def test_compliance_blends_own_command_and_suggestion():
+    hall = load_layout("open")
+    cue_obs = dict(v_mps=0.8, guidance_visible=True, steering_bars=(0.5, 0.0), disagreement=0.5)
+
+    def command(compliance: float) -> Command:
+        op = Operator(hall, OperatorParams(compliance=compliance, noise_v=0, noise_omega=0))
+        op.perceive(_obs(t_s=0.0, **cue_obs), Command(0.8, 0.0))
+        op.perceive(_obs(t_s=1.0, x_m=2.3, **cue_obs), Command(0.8, 0.0))
+        return op.command(1.0, "bars")
+
+    own = command(0.0)
+    full = command(1.0)
+    half = command(0.5)
+    # The bars say: turn left by 0.5 omega_max relative to what was commanded then.
+    assert full.omega_radps == pytest.approx(0.0 + 0.5 * 1.5)
+    assert full.v_mps == pytest.approx(0.8)
+    assert half.omega_radps == pytest.approx((own.omega_radps + full.omega_radps) / 2)
+
+
+def test_reaction_delay_hides_a_cue_that_is_too_fresh():
+    op = Operator(load_layout("open"), OperatorParams(reaction_s=0.3))
+    op.perceive(_obs(t_s=0.0), Command(0.5, 0.0))
+    op.perceive(_obs(t_s=1.0, guidance_visible=True, disagreement=0.4), Command(0.5, 0.0))
+    assert op.suggestion(1.1, "path") is None  # seen 0.1 s ago: not yet acted on
+    assert op.suggestion(1.35, "path") is not None
+    assert op.suggestion(1.35, "bars") is None  # no bars drawn
+    assert op.suggestion(1.35, None) is None  # manual control shows nothing
+
+
+def test_predict_pose_follows_the_arc():
+    obs = _obs(x_m=0.0, y_m=0.0, v_mps=1.0, omega_radps=np.pi / 2)
+    x, y, th = predict_pose(obs, 1.0)  # a quarter circle of radius 2/pi
+    r = 2 / np.pi
+    assert (x, y, th) == pytest.approx((r, r, np.pi / 2))
+
+
+def test_hand_stiffness_gives_the_compliance_blend_at_equilibrium():
+    kp, w = 3.0, 0.04
+    for c in (0.2, 0.5, 0.7):
+        k = hand_stiffness_npm(c, kp, w)
+        # handle u settles where the hand spring balances the guidance force:
+        # k w (u - u_own) = Kp (v_opt - u)  ->  u = (1 - c) u_own + c v_opt
+        u_own, v_opt = 0.2, 0.9
+        u = (k * w * u_own + kp * v_opt) / (k * w + kp)
+        assert u == pytest.approx((1 - c) * u_own + c * v_opt)
+    assert hand_stiffness_npm(0.1, kp, w) > hand_stiffness_npm(0.9, kp, w)
+
+
+def test_condition_cues():
+    assert condition_cues("MC") == (False, None)
+    assert condition_cues("H") == (True, None)
+    assert condition_cues("V-T") == (False, "path")
+    assert condition_cues("HV-B") == (True, "bars")
+    assert condition_cues(None) == (False, None)
+
+
+def test_operator_params_validated():
+    with pytest.raises(ValueError, match="compliance"):
+        OperatorParams(compliance=1.5)
+
+
+def test_responses_are_seeded_in_range_and_rankings_agree():
+    items = [{"id": i, "scale_max": 7} for i in ("helpfulness", "sense_of_control")]
+    a = ResponseModel(seed=5)
+    b = ResponseModel(seed=5)
+    conds = ["MC", "H", "V-T", "V-B", "HV-T", "HV-B"]
+    qa = [a.questionnaire(c, items) for c in conds]
+    assert qa == [b.questionnaire(c, items) for c in conds]
+    assert all(1 <= v <= 7 for q in qa for v in q.values())
+    order = a.ranking(conds)
+    assert sorted(order) == sorted(conds)
+    # Ranking noise is small next to the latent spread: the top choice is among the best two.
+    best_two = sorted(conds, key=lambda c: -a.latent[c])[:2]
+    assert order[0] in best_two
+    # Across many participants, assisted conditions are preferred to manual control.
+    lasts = [ResponseModel(seed=s).ranking(conds)[-1] for s in range(200)]
+    assert lasts.count("MC") > 200 / 6 * 2
+
+
+# -- end to end ----------------------------------------------------------------------------
+
+
+def _cli(args: list[str], env: dict[str, str], timeout_s: float) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", *args],
+        env={**os.environ, **env},
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
+def _analyze_and_check(db_url: str, study: str, out: Path, participants: int) -> dict:
+    r = _cli(["analyze", "--study", study, "--out", str(out)], {"DATABASE_URL": db_url}, 300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for name in ("table1.html", "table1.csv", "table2.html", "table2.csv", "preference.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    tt = summary["measures"]["trial_time_s"]
+    assert tt["n"] == participants
+    assert tt["friedman"]["df"] == len(tt["conditions"]) - 1
+    assert 0.0 <= tt["friedman"]["p"] <= 1.0
+    assert summary["measures"]["helpfulness"]["n"] == participants
+    assert summary["rankings"]["overall_preference"]["order"]
+    return summary
+
+
+def _check_pilot(r: subprocess.CompletedProcess, participants: int, trials_each: int) -> dict:
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-4000:])
+    summary = json.loads(r.stdout)
+    assert summary["participants"] == participants
+    assert summary["completed"] == participants, summary["per_participant"]
+    assert summary["trials"] == participants * trials_each
+    for p in summary["per_participant"]:
+        assert p["questionnaires"] > 0 and p["rankings"] == 4
+    return summary
+
+
+@pytest.mark.slow
+def test_pilot_demo_study_on_sqlite(tmp_path):
+    """The paper's protocol (1 + 12 + 18 trials) for two participants at speed 10."""
+    db_url = f"sqlite:///{tmp_path / 'pilot.db'}"
+    r = _cli(
+        ["pilot", "--participants", "2", "--speed", "10", "--database-url", db_url, "--json"],
+        {},
+        900,
+    )
+    summary = _check_pilot(r, 2, 31)
+    assert summary["database_url"] == db_url
+    assert summary["reconnects"] >= 1 and summary["breaks"] >= 1  # both paths were exercised
+    _analyze_and_check(db_url, summary["study"], tmp_path / "results", 2)
+
+
+SHORT_STUDY = "pilot: short protocol"
+
+
+@pytest.mark.slow
+def test_pilot_short_study_on_postgres(tmp_path, pg_databases):
+    """A one-trial-per-block version of the demo study, on PostgreSQL, with `--url`."""
+    from server.live.loadtest import DEFAULT_SECRET, Experimenter, ServerProcess
+    from server.study.config import load_demo_config
+
+    db_url = pg_databases.create()
+    config = load_demo_config().model_dump(mode="json")
+    config.update(learning_trials=0, scenarios=["crossing"], trials_per_block=1)
+    with ServerProcess(database_url=db_url, env={"SOCNAV_TIME_SCALE": "10"}) as srv:
+        Experimenter(srv.base_url).post(
+            "/api/admin/studies", {"name": SHORT_STUDY, "config": config}
+        )
+        r = _cli(
+            [
+                "pilot",
+                "--participants",
+                "3",
+                "--url",
+                srv.base_url,
+                "--study",
+                SHORT_STUDY,
+                "--speed",
+                "10",
+                "--json",
+            ],
+            {"SOCNAV_SECRET_KEY": DEFAULT_SECRET},
+            600,
+        )
+    _check_pilot(r, 3, 1 + 6)
+    _analyze_and_check(db_url, SHORT_STUDY, tmp_path / "results", 3)
