@@ -220,6 +220,7 @@ class SessionCore:
             "status": self.status,
             "cmd_seq": self.cmd_seq,
             "tier": d.tier,
+            "v_opt": [round(d.v_opt.v_mps, 4), round(d.v_opt.omega_radps, 4)],
             "disagreement": round(float(d.disagreement), 4),
             "guidance_visible": bool(d.guidance_visible),
             "steering_bars": [round(float(b), 3) for b in d.steering_bars],

@@ -246,8 +246,9 @@ class Shard:
             if kind == "finish" and ev:
                 self._finished(slot)
         elif kind == "close":
+            # `_viewers` stays: it is the web process's word on whether a page is watching,
+            # and the participant's next trial (after a questionnaire) opens on the same sid.
             del self.slots[sid]
-            self._viewers.pop(sid, None)
             self.recorder.flush_then(uid, lambda: None)
 
     def _install(self, sid: str, core: SessionCore) -> None:

@@ -1,0 +1,69 @@
+"""A shard in-process: sessions are opened, closed and reopened on the same sid."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import threading
+import time
+
+import pytest
+
+from server.live.seam import TrialSpec
+from server.live.shard import Shard
+
+
+def spec(uid: str) -> TrialSpec:
+    return TrialSpec(
+        uid=uid,
+        phase="learning",
+        index=0,
+        total=12,
+        block=None,
+        condition="V-T",
+        haptic=False,
+        overlays=frozenset({"footprint", "speed", "operator_path", "guidance_path"}),
+        layout="open",
+        scenario="none",
+        seed=1,
+    )
+
+
+@pytest.fixture
+def shard(tmp_path):
+    from server.db.engine import upgrade
+
+    url = f"sqlite:///{tmp_path / 'shard.db'}"
+    upgrade(url)
+    web, child = mp.Pipe()
+    sh = Shard(child, {"tick_hz": 60, "frame_fps": 30, "jpeg_quality": 80, "database_url": url})
+    th = threading.Thread(target=sh.run, daemon=True)
+    th.start()
+    yield web
+    web.send(("stop",))
+    th.join(10)
+
+
+def collect(web, seconds: float, ack_sid: str = "s1") -> dict[str, int]:
+    kinds: dict[str, int] = {}
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if web.poll(0.05):
+            msg = web.recv()
+            kinds[msg[0]] = kinds.get(msg[0], 0) + 1
+            if msg[0] == "frame":
+                web.send(("ack", ack_sid, int.from_bytes(msg[2][4:8], "little")))
+    return kinds
+
+
+def test_a_watched_session_keeps_its_frames_across_close_and_reopen(shard):
+    web = shard
+    web.send(("viewer", "s1", True))
+    web.send(("open", "s1", spec("a")))
+    first = collect(web, 12.0)  # includes the shard's warm-up of every layout
+    assert first.get("opened") == 1 and first.get("frame", 0) > 20
+    web.send(("close", "s1"))  # e.g. a questionnaire comes next
+    collect(web, 0.5)
+    web.send(("open", "s1", spec("b")))  # the next trial, same page still watching
+    second = collect(web, 2.0)
+    assert second.get("opened") == 1
+    assert second.get("frame", 0) >= 30 and second.get("telemetry", 0) >= 30
