@@ -8,7 +8,8 @@ Measured, in this process, with the real loop, client and simulated handle:
 - `watchdog_zero_ms`: from SIGKILL of the server process (the connection dies with it) to the
   first loop iteration rendering exactly zero force (worst of the kills);
 - `watchdog_stall_zero_ms`: from SIGSTOP of the server (connection kept, no more ticks) to zero
-  force, i.e. the 200 ms watchdog plus its ramp;
+  force, i.e. the 200 ms watchdog (`watchdog_stall_after_last_tick_ms`: from the last tick);
+- each watchdog measurement starts from live force and a tick less than 20 ms old;
 - `baseline_loop_period_ms_p99`: a bare sleep-paced loop in the same run (the machine's floor).
 
 Servers (`against`): `socnav` runs `socnav serve` (server.live.loadtest.ServerProcess) on its
@@ -132,24 +133,42 @@ def _forcing(runner: BridgeRunner) -> Callable[[], bool]:
     return lambda: abs(runner.loop.output.fx_n) + abs(runner.loop.output.fy_n) > 0.2
 
 
+async def _armed(runner: BridgeRunner) -> float:
+    """Wait until force is on and a tick arrived within the last 20 ms (so the measurement
+    starts from a live setpoint, not from a server that already paused on a loaded machine);
+    returns that tick's receipt time (monotonic s)."""
+    forcing = _forcing(runner)
+
+    def ready() -> bool:
+        tick_mono = runner.box.snapshot()[1]
+        return (
+            forcing()
+            and runner.loop.zero_since_mono is None
+            and (time.monotonic() - tick_mono < 0.02)
+        )
+
+    await asyncio.sleep(0.2)
+    if not await _until(ready, 10.0, 0.0005):
+        raise RuntimeError("no live force to measure the watchdog with")
+    return runner.box.snapshot()[1]
+
+
 async def _stall_then_kill(
     runner: BridgeRunner, pid: int, result: dict, kill: Callable[[], None]
 ) -> float:
     """SIGSTOP (watchdog) then SIGCONT; then kill(); returns the kill-to-zero time (ms)."""
     loop = runner.loop
-    if not await _until(_forcing(runner), 5.0, 0.01):
-        raise RuntimeError("no force before the stall test")
-    await asyncio.sleep(0.2)
+    last_tick = await _armed(runner)
     t_stop = time.monotonic()
     os.kill(pid, signal.SIGSTOP)
     ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
-    result["watchdog_stall_zero_ms"] = (
-        round((loop.zero_since_mono - t_stop) * 1000.0, 2) if ok else None
-    )
+    if ok:
+        result["watchdog_stall_zero_ms"] = round((loop.zero_since_mono - t_stop) * 1000.0, 2)
+        result["watchdog_stall_after_last_tick_ms"] = round(
+            (loop.zero_since_mono - last_tick) * 1000.0, 2
+        )
     os.kill(pid, signal.SIGCONT)
-    if not await _until(_forcing(runner), 5.0, 0.01):
-        raise RuntimeError("force did not come back after SIGCONT")
-    await asyncio.sleep(0.3)
+    await _armed(runner)
     t_kill = time.monotonic()
     kill()
     ok = await _until(lambda: loop.zero_since_mono is not None, 2.0)
