@@ -175,3 +175,23 @@ def test_interior_walls_are_boxes_and_occlude() -> None:
     assert "partition" in info.boxes
     r, c = _torso_pixel(sc, st, (11.0, 6.0))
     assert tuple(img[r, c]) != info.ped_shirt_bgr.get(0, (-1, -1, -1))  # hidden behind it
+
+
+@pytest.mark.parametrize(("pose", "faces"), [((2.0, 6.0, 0.0), 2), ((2.0, 3.0, 0.5), 3)])
+def test_back_faces_are_culled(pose: tuple[float, float, float], faces: int) -> None:
+    import json
+
+    from sim.layout import parse_layout
+
+    data = json.loads(load_layout("open").model_dump_json())
+    bare = Scene(parse_layout(json.dumps(data)))
+    table = {"id": "t", "polygon": [[6, 5.5], [7, 5.5], [7, 6.5], [6, 6.5]], "height_m": 0.75}
+    data["tables"] = [table]
+    one = Scene(parse_layout(json.dumps(data)))
+    st = make_state(robot=pose)
+    _, a = bare.render(st)
+    _, b = one.render(st)
+    # Head-on: the front face and the top; from a corner: two faces and the top. Never the
+    # faces turned away (walls: the inner faces only, the same in both scenes).
+    assert b.polygons - a.polygons == faces
+    assert a.panels <= 3

@@ -118,6 +118,32 @@ def clip_polygon_near(cam: np.ndarray, near_m: float) -> np.ndarray:
     return np.array(out, dtype=np.float64).reshape(-1, 3)
 
 
+def clip_polygon_rect(
+    uv: list[list[float]], x0: float, y0: float, x1: float, y1: float
+) -> list[list[float]]:
+    """Clip a polygon in pixel coordinates (a list of [u, v]) to the rectangle [x0, x1] x
+    [y0, y1] (Sutherland-Hodgman, four passes). OpenCV's fills walk every row of a polygon
+    even outside the image, so a wall clipped at the near plane (pixels far outside the
+    image) is much cheaper to fill after this."""
+    pts = uv
+    for axis, bound, keep_below in ((0, x0, False), (0, x1, True), (1, y0, False), (1, y1, True)):
+        if not pts:
+            break
+        out: list[list[float]] = []
+        m = len(pts)
+        for i in range(m):
+            a, b = pts[i], pts[(i + 1) % m]
+            ia = a[axis] <= bound if keep_below else a[axis] >= bound
+            ib = b[axis] <= bound if keep_below else b[axis] >= bound
+            if ia:
+                out.append(a)
+            if ia != ib:
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])])
+        pts = out
+    return pts
+
+
 def clip_segments_near(
     a: np.ndarray, b: np.ndarray, near_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

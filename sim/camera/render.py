@@ -32,7 +32,7 @@ import numpy as np
 
 from sim.camera.palette import group_bgr, pedestrian_colours_cached
 from sim.camera.params import CameraParams
-from sim.camera.projection import CameraView, clip_polygon_near
+from sim.camera.projection import CameraView, clip_polygon_near, clip_polygon_rect
 from sim.layout import Layout, Obstacle
 from sim.state import WorldState
 
@@ -161,7 +161,7 @@ class _Static:
 
     - `pts` (S, K, 3) world vertices, `lens` (S,) real vertex counts;
     - `normal` (S, 2) outward horizontal normal (zero for tops), `top_m` (S,): a top is seen
-      only from above this height (-inf for vertical faces);
+      only from above this height (+inf for vertical faces: never as a top);
     - `owner` (S,): -1 for boundary walls, else the box index; `sub` (S,) order within owner;
     - `bgr` (S, 3) lit base colours; `tag` (S,) TAG_*; `convex` (S,) bool.
     """
@@ -193,11 +193,11 @@ def _build_static(layout: Layout) -> tuple[_Static, list[str], np.ndarray]:
         for i in range(v.shape[0]):
             a, b = v[i], v[(i + 1) % v.shape[0]]
             rows.append(
-                (quad(a, b, 0.0, ob.height_m), nrm[i], -np.inf, -1, 0, _lambert(WALL_BGR, nrm[i]),
+                (quad(a, b, 0.0, ob.height_m), nrm[i], np.inf, -1, 0, _lambert(WALL_BGR, nrm[i]),
                  TAG_PANEL, True)
             )  # fmt: skip
             rows.append(
-                (quad(a, b, 0.0, BASEBOARD_M), nrm[i], -np.inf, -1, 1, BASEBOARD_BGR, TAG_NONE,
+                (quad(a, b, 0.0, BASEBOARD_M), nrm[i], np.inf, -1, 1, BASEBOARD_BGR, TAG_NONE,
                  True)
             )  # fmt: skip
     boxes = [(t, CLOTH_SIDE_BGR, CLOTH_TOP_BGR) for t in layout.tables]
@@ -210,7 +210,7 @@ def _build_static(layout: Layout) -> tuple[_Static, list[str], np.ndarray]:
         h = ob.height_m
         for i in range(v.shape[0]):
             a, b = v[i], v[(i + 1) % v.shape[0]]
-            rows.append((quad(a, b, 0.0, h), nrm[i], -np.inf, j, 0, _lambert(side, nrm[i]),
+            rows.append((quad(a, b, 0.0, h), nrm[i], np.inf, j, 0, _lambert(side, nrm[i]),
                          TAG_BOX, True))  # fmt: skip
         top_pts = np.hstack([v, np.full((v.shape[0], 1), h)])
         k_max = max(k_max, v.shape[0])
@@ -590,7 +590,12 @@ class Scene:
                 if max(us) < 0 or min(us) > p.width_px or max(vs) < 0 or min(vs) > p.height_px:
                     skipped.append(i)
                     continue
-                poly = np.clip(uv * 16.0, -(2**26), 2**26).astype(np.int32)
+                # Near-plane vertices project far outside the image: cut to the image.
+                rect = clip_polygon_rect(uv.tolist(), -2.0, -2.0, p.width_px + 2, p.height_px + 2)
+                if len(rect) < 3:
+                    skipped.append(i)
+                    continue
+                poly = (np.array(rect) * 16.0).astype(np.int32)
             else:
                 poly = pts[i, : lens_l[i]]
             if convex_l[i]:
