@@ -199,7 +199,15 @@ def evaluate(
     d2 = _closest_d2(s_free, a, b, pp, cones.horizon_s)
     unsafe_i = _violates(d2, r_i2, pp, b)
     if cones.apex_personal_mps is not cones.apex_mps:
-        ap, bp, _ = _pair_terms(vx, vy, cones, cones.apex_personal_mps)
+        # from (a, b) by the apex shift dq = apex - apex_p (4 array ops instead of 7):
+        # b_p = b + dq.p, a_p = a + 2 v.dq + |apex_p|^2 - |apex|^2
+        ap_, ai_, rel = cones.apex_personal_mps, cones.apex_mps, cones.rel_pos_m
+        dq = ai_ - ap_
+        bp = b + (dq[:, 0] * rel[:, 0] + dq[:, 1] * rel[:, 1])[:, None]
+        ap = np.multiply.outer(2.0 * dq[:, 0], vx)
+        ap += np.multiply.outer(2.0 * dq[:, 1], vy)
+        ap += a
+        ap += (np.einsum("ij,ij->i", ap_, ap_) - np.einsum("ij,ij->i", ai_, ai_))[:, None]
         sp = np.maximum(ap, _EPS)
         np.divide(bp, sp, out=sp)
         d2 = _closest_d2(sp, ap, bp, pp, cones.personal_horizon_s)

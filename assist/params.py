@@ -61,11 +61,13 @@ class AssistParams(BaseModel):
 
     # --- velocity obstacles (DESIGN "RVO and SA-RVO", "Proxemics") ---------------------------
     alpha: float = Field(
-        1.0,
+        0.5,
         ge=0,
         le=1,
         description="Robot's share of the avoidance: cone apex (1-alpha) v_A + alpha v_B. "
-        "1 = the robot does all of it (the authors' code, DESIGN); 0.5 = reciprocal.",
+        "0.5 = reciprocal (tuned: the simulated pedestrians avoid the robot; 1, the authors' "
+        "value with the robot doing all of it, gave 7 collisions in 12 closed-loop trials, "
+        "0.5 none).",
     )
     cone_horizon_s: float = Field(
         3.0, gt=0, description="A candidate is unsafe only if it enters within this (DESIGN)."
@@ -88,6 +90,13 @@ class AssistParams(BaseModel):
     )
     intimate_margin_m: float = Field(
         0.45, gt=0, description="Intimate-space clearance, edge to edge (Hall 1966, DESIGN)."
+    )
+    personal_tier_slack: float = Field(
+        math.inf,
+        ge=0,
+        description="inf = strict tiers (personal whenever some candidate keeps it). Finite: "
+        "the personal tier is used unless its best cost exceeds the intimate tier's best by "
+        "more than this (keeps the robot moving through a dense flow).",
     )
     fallback_buffer_m: float = Field(
         0.2,

@@ -339,12 +339,16 @@ class Assistant:
         # (4) tiers
         tier: Tier
         safe_p = ~unsafe_p
-        if safe_p.any():
+        safe_i = ~unsafe_i
+        best_p = float(np.min(np.where(safe_p, cost, np.inf)))
+        best_i = float(np.min(np.where(safe_i, cost, np.inf)))
+        # strict tiers by default; with a finite slack, personal space is kept unless that
+        # costs more than `personal_tier_slack` over the best intimate-safe candidate
+        if np.isfinite(best_p) and best_p <= best_i + p.personal_tier_slack:
             tier, allowed = "personal", safe_p
             k = int(np.argmin(np.where(allowed, cost, np.inf)))
         else:
-            safe_i = ~unsafe_i
-            if safe_i.any():
+            if np.isfinite(best_i):
                 tier, allowed = "intimate", safe_i
                 k = int(np.argmin(np.where(allowed, cost, np.inf)))
             else:
