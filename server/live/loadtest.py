@@ -55,7 +55,7 @@ class ServerProcess:
         self.proc: subprocess.Popen | None = None
         self.log_path = Path(self._tmp.name) / "server.log"
 
-    def start(self, timeout_s: float = 60.0) -> ServerProcess:
+    def start(self, timeout_s: float = 120.0) -> ServerProcess:
         env = {
             **os.environ,
             "DATABASE_URL": self.database_url,

@@ -89,6 +89,8 @@ async def session_socket(ws: WebSocket, token: str) -> None:
             raw = await ws.receive()
             if raw["type"] == "websocket.disconnect":
                 break
+            if sess.browser is not box:
+                break  # replaced by a newer connection of the same participant
             text = raw.get("text")
             if text is None:
                 box.json({"type": "error", "field": "", "message": "binary messages not accepted"})

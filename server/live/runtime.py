@@ -16,6 +16,7 @@ reconnects within `reconnect_grace_s`, the trial is marked interrupted and offer
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import multiprocessing as mp
 import threading
@@ -94,6 +95,8 @@ class Monitor:
 
 
 MONITOR_WINDOW = 2
+CLOSE_REPLACED = 4409
+"""Close code for a page replaced by a newer connection of the same participant."""
 
 
 @dataclass
@@ -283,8 +286,10 @@ class LiveRuntime:
     # -- connections ------------------------------------------------------------------------
     async def attach_browser(self, sess: LiveSession, box: Outbox) -> None:
         old, sess.browser = sess.browser, box
-        if old is not None:
+        if old is not None:  # the page was opened again elsewhere: the newest one drives
             await old.close()
+            with contextlib.suppress(Exception):
+                await old.ws.close(CLOSE_REPLACED, "opened in another window")
         self._cancel_grace(sess)
         sess.shard.send(("viewer", sess.sid, True))
         if sess.status == "paused":

@@ -36,6 +36,10 @@ class SessionClient {
         setConn("", "unknown participant link");
         return;
       }
+      if (ev.code === 4409) {
+        setConn("", "opened in another window — reload to drive here");
+        return;
+      }
       setConn("", "reconnecting…");
       setTimeout(() => this.connect(), this.backoffMs);
       this.backoffMs = Math.min(8000, this.backoffMs * 2);
