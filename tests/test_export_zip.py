@@ -10,6 +10,7 @@ import json
 import math
 import zipfile
 
+import numpy as np
 import pytest
 from dashboard_data import populated_study
 from sqlalchemy import select
@@ -81,9 +82,12 @@ def test_trials_samples_and_pedestrians_match_the_database(exported, sessions):
         assert mine[0]["nearest_clearance_m"] == ""  # no pedestrian near: missing, not 0
         pos = decode_peds(rows[3].ped_pos_f32)
         at3 = [p for p in peds if p["trial_uid"] == t.uid and p["tick"] == "3"]
-        assert [(float(p["x_m"]), float(p["y_m"])) for p in at3] == [
-            (float(x), float(y)) for x, y in pos
-        ]
+        # float32 values written with 4 decimals
+        got = np.array([(float(p["x_m"]), float(p["y_m"])) for p in at3])
+        assert np.abs(got - pos).max() <= 5e-5
+        assert all(len(p["x_m"].split(".")[1]) == 4 for p in at3)
+        assert [int(p["ped"]) for p in at3] == list(range(len(pos)))
+        assert float(at3[0]["vx_mps"]) == 0.5 and float(at3[0]["vy_mps"]) == -0.25
         assert len(peds) == sum(int(s["n_peds"]) for s in samples)
         block_rows = [o["condition"] for o in orders if o["participant"] == people[0].code]
         from server.study.service import block_order_of

@@ -24,6 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -156,10 +157,10 @@ FILES: dict[str, tuple[str, tuple[Column, ...]]] = {
             _UID,
             ("tick", "integer", "tick number (samples.csv)"),
             ("ped", "integer", "pedestrian index within the trial, from 0"),
-            ("x_m", "m", "position x"),
-            ("y_m", "m", "position y"),
-            ("vx_mps", "m/s", "velocity x"),
-            ("vy_mps", "m/s", "velocity y"),
+            ("x_m", "m", "position x (4 decimals)"),
+            ("y_m", "m", "position y (4 decimals)"),
+            ("vx_mps", "m/s", "velocity x (4 decimals)"),
+            ("vy_mps", "m/s", "velocity y (4 decimals)"),
         ),
     ),
     "events.csv": (
@@ -228,14 +229,19 @@ def _iso(at: datetime | None) -> str:
 
 
 def _cell(v: Any) -> Any:
+    t = type(v)
+    if t is float:
+        return repr(v) if math.isfinite(v) else ""
+    if t is int or t is str:
+        return v
     if v is None:
         return ""
-    if isinstance(v, bool):
+    if t is bool:
         return int(v)
-    if isinstance(v, float):
-        return "" if not math.isfinite(v) else repr(v)
     if isinstance(v, datetime):
         return _iso(v)
+    if isinstance(v, float):
+        return repr(float(v)) if math.isfinite(v) else ""
     return v
 
 
@@ -297,6 +303,11 @@ class _CsvEntry:
         self._w.writerow([_cell(v) for v in values])
         self.rows += 1
 
+    def raw(self, text: str, rows: int) -> None:
+        """Append already formatted CSV lines."""
+        self._tmp.write(text)
+        self.rows += rows
+
     def close(self) -> None:
         self._tmp.flush()
         self._tmp.seek(0)
@@ -333,10 +344,53 @@ def _sample_rows(db: Session, trial_id: int) -> Iterator[Any]:
     yield from db.execute(q)
 
 
+def _join_columns(columns: list[list[str]]) -> list[str]:
+    return [",".join(row) for row in zip(*columns, strict=True)]
+
+
+def pedestrian_lines(
+    uid: str, ticks: list[int], pos_blobs: list[bytes], vel_blobs: list[bytes]
+) -> tuple[str, int]:
+    """pedestrians.csv lines of one trial (vectorised: a trial has ~10^5 pedestrian rows).
+
+    Positions and velocities (stored as float32) are written with 4 decimals (0.1 mm)."""
+    from server.study.store import decode_peds
+
+    if not ticks:
+        return "", 0
+    pos = [decode_peds(b) for b in pos_blobs]
+    vel = [decode_peds(b) for b in vel_blobs]
+    counts = np.array([p.shape[0] for p in pos])
+    if not counts.sum():
+        return "", 0
+    p = np.concatenate(pos)
+    v = (
+        np.concatenate(vel)
+        if all(a.shape == b.shape for a, b in zip(pos, vel, strict=True))
+        else None
+    )
+    if v is None:  # inconsistent velocity blobs: leave velocities empty
+        v = np.full(p.shape, np.nan, dtype=np.float32)
+
+    def fmt(a: np.ndarray) -> list[str]:
+        return [f"{x:.4f}" if x == x else "" for x in a.tolist()]  # NaN -> empty
+
+    columns = [
+        [uid] * p.shape[0],
+        [str(t) for t in np.repeat(np.asarray(ticks), counts).tolist()],
+        [str(i) for i in np.concatenate([np.arange(c) for c in counts]).tolist()],
+        fmt(p[:, 0]),
+        fmt(p[:, 1]),
+        fmt(v[:, 0]),
+        fmt(v[:, 1]),
+    ]
+    lines = _join_columns(columns)
+    return "\n".join(lines) + "\n", len(lines)
+
+
 def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[str, Any]:
     """Write the export zip of every version of `study_name`; returns a summary (row counts)."""
     from server.study.service import block_order_of
-    from server.study.store import decode_peds
 
     studies = from_db.study_versions(db, study_name)
     people = _participants(db, studies)
@@ -344,7 +398,7 @@ def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[st
     version_of = {s.id: s.version for s in studies}
     generated = datetime.now(UTC)
     counts: dict[str, int] = {}
-    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
 
         def entry(name: str) -> _CsvEntry:
             return _CsvEntry(zf, name)
@@ -394,14 +448,15 @@ def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[st
         peds_e = entry("pedestrians.csv")
         n_samples: dict[int, int] = {}
         for t in trials:
-            before = samples_e.rows
+            ticks, pos_blobs, vel_blobs = [], [], []
             for r in _sample_rows(db, t.id):
                 samples_e.row([t.uid, *r[:-2]])
-                pos, vel = decode_peds(r[-2]), decode_peds(r[-1])
-                for i in range(pos.shape[0]):
-                    vx, vy = (float(vel[i, 0]), float(vel[i, 1])) if i < vel.shape[0] else ("", "")
-                    peds_e.row([t.uid, r[0], i, float(pos[i, 0]), float(pos[i, 1]), vx, vy])
-            n_samples[t.id] = samples_e.rows - before
+                ticks.append(r[0])
+                pos_blobs.append(r[-2])
+                vel_blobs.append(r[-1])
+            n_samples[t.id] = len(ticks)
+            text, n = pedestrian_lines(t.uid, ticks, pos_blobs, vel_blobs)
+            peds_e.raw(text, n)
         done(samples_e)
         done(peds_e)
 
