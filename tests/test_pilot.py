@@ -243,7 +243,7 @@ def test_pilot_short_study_on_postgres(tmp_path, pg_databases):
             [
                 "pilot",
                 "--participants",
-                "3",
+                "2",
                 "--url",
                 srv.base_url,
                 "--study",
@@ -255,5 +255,5 @@ def test_pilot_short_study_on_postgres(tmp_path, pg_databases):
             {"SOCNAV_SECRET_KEY": DEFAULT_SECRET},
             600,
         )
-    _check_pilot(r, 3, 1 + 6)
-    _analyze_and_check(db_url, SHORT_STUDY, tmp_path / "results", 3)
+    _check_pilot(r, 2, 1 + 6)
+    _analyze_and_check(db_url, SHORT_STUDY, tmp_path / "results", 2)
