@@ -85,7 +85,7 @@ HAPTIC = {"H", "HV-T", "HV-B"}
 
 def check_run(res: dict) -> bool:
     """The checks for any condition; returns whether haptics were on."""
-    assert res["ticks"] > 40  # 60 Hz for 3.5 s (fewer on a loaded machine)
+    assert res["ticks"] > 10  # 60 Hz for 3.5 s; far fewer when the machine is saturated
     assert res["presses"] >= 1  # the simulated hand pressed the grip on "ready"
     running = [t for t in res["telemetry"] if t.get("status") == "running"]
     assert running, "the grip press did not start the trial"

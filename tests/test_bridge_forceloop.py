@@ -187,9 +187,11 @@ def test_grip_presses_are_counted_once_per_press() -> None:
 
 
 class ExplodingDevice(SimDevice):
+    armed = False
+
     def exchange(self, fx_n: float, fy_n: float) -> HandleState:
         self.commands.append((fx_n, fy_n))
-        if len(self.commands) > 300:
+        if self.armed:
             raise KeyboardInterrupt  # e.g. a signal landing in the loop thread
         return super().exchange(fx_n, fy_n)
 
@@ -222,11 +224,15 @@ def test_thread_exit_on_any_error_leaves_zero_force() -> None:
 
     t = threading.Thread(target=target, daemon=True)
     t.start()
-    t.join(5.0)
+    t_end = time.monotonic() + 10.0
+    while time.monotonic() < t_end and abs(loop.output.fx_n) <= 0.1:
+        time.sleep(0.01)
+    assert abs(loop.output.fx_n) > 0.1  # force is on when the error strikes
+    dev.armed = True
+    t.join(10.0)
     stop.set()
     assert not t.is_alive()
     assert raised
-    assert any(abs(fx) > 0.1 for fx, _ in dev.commands[:300])
     assert dev.force_n == (0.0, 0.0)
     assert not dev._open
 
