@@ -109,7 +109,7 @@ def render(
     print_json(summary)
 
 
-SHEET_MOMENTS = (("hall-a", "crossing", 2, 3.75), ("hall-b", "crossing", 7, 2.75))
+SHEET_MOMENTS = (("hall-a", "crossing", 2, 3.75), ("hall-b", "crossing", 7, 3.5))
 """The contact sheet's moments: people in view, the guidance trajectory visible and ahead."""
 
 
