@@ -603,12 +603,20 @@ async function liveView() {
     const rows = sessions.map((s) => {
       const t = s.trial;
       const tel = s.telemetry || {};
-      const b = h("button", { type: "button", class: "small primary", "data-watch": s.participant_id }, watching.has(s.participant_id) ? "Watching" : "Watch");
-      b.disabled = watching.has(s.participant_id);
+      const on = watching.has(s.participant_id);
+      const b = h(
+        "button",
+        { type: "button", class: "small primary", "data-watch": s.participant_id, "aria-pressed": String(on) },
+        on ? "Watching" : "Watch",
+      );
       b.addEventListener("click", () => {
+        if (watching.has(s.participant_id)) {
+          watching.get(s.participant_id).el.scrollIntoView({ block: "nearest" });
+          return;
+        }
         watch(s);
         b.textContent = "Watching";
-        b.disabled = true;
+        b.setAttribute("aria-pressed", "true");
       });
       return h(
         "tr",
@@ -625,6 +633,16 @@ async function liveView() {
         h("td", {}, b),
       );
     });
+    // keep keyboard focus on the same control across the refresh
+    const focused = document.activeElement;
+    const focusKey =
+      focused && list.contains(focused)
+        ? focused.dataset.watch
+          ? `[data-watch="${focused.dataset.watch}"]`
+          : focused.getAttribute("href")
+            ? `a[href="${focused.getAttribute("href")}"]`
+            : null
+        : null;
     list.replaceChildren(
       table(
         `Active sessions (${sessions.length}), refreshed ${new Date().toLocaleTimeString()}`,
@@ -633,6 +651,7 @@ async function liveView() {
         { id: "sessions" },
       ),
     );
+    if (focusKey) list.querySelector(focusKey)?.focus();
   }
 
   if (nav !== navSeq) return; // a newer page was opened meanwhile
