@@ -40,7 +40,8 @@ class PilotOptions:
     break_probability: float = 0.1
     reconnect_probability: float = 0.1
     shards: int = 2
-    timeout_s: float = 3600.0
+    timeout_s: float = 24 * 3600.0
+    """A backstop for the whole run (each trial also has its own wall-time limit)."""
     secret_key: str | None = None
 
 
@@ -94,29 +95,21 @@ def run_pilot(opts: PilotOptions, say: Say | None = None) -> dict[str, Any]:
     say = say or (lambda _line: None)
     secret = opts.secret_key or Settings().secret_key
     t0 = time.monotonic()
-    server = None
     db_url = opts.database_url
-    base_url = opts.url
-    if base_url is None:
+    if opts.url is not None:
+        summary = _run(opts, opts.url.rstrip("/"), secret, say)
+    else:
         db_url = db_url or default_database_url(ROOT)
-        server = ServerProcess(
-            database_url=db_url,
-            shards=opts.shards,
-            env={"SOCNAV_TIME_SCALE": str(opts.speed)},
-            secret_key=secret,
-        )
-        say(f"starting a server (time scale {opts.speed}) on {db_url}")
-        server.start(timeout_s=120.0)
-        base_url = server.base_url
-    try:
-        summary = _run(opts, base_url.rstrip("/"), secret, say)
-    finally:
-        if server is not None:
-            server.stop()
-            if db_url and db_url.startswith("sqlite:///"):
-                log = Path(db_url.removeprefix("sqlite:///")).with_suffix(".server.log")
-                shutil.copy(server.log_path, log)
-            server._tmp.cleanup()
+        env = {"SOCNAV_TIME_SCALE": str(opts.speed)}
+        with ServerProcess(db_url, shards=opts.shards, env=env, secret_key=secret) as server:
+            say(f"started a server (time scale {opts.speed}) on {db_url}")
+            try:
+                summary = _run(opts, server.base_url, secret, say)
+            finally:
+                server.stop()
+                if db_url.startswith("sqlite:///"):
+                    log = Path(db_url.removeprefix("sqlite:///")).with_suffix(".server.log")
+                    shutil.copy(server.log_path, log)
     summary.update(
         server=opts.url or "own",
         database_url=db_url,
