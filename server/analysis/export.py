@@ -344,48 +344,31 @@ def _sample_rows(db: Session, trial_id: int) -> Iterator[Any]:
     yield from db.execute(q)
 
 
-def _join_columns(columns: list[list[str]]) -> list[str]:
-    return [",".join(row) for row in zip(*columns, strict=True)]
-
-
 def pedestrian_lines(
     uid: str, ticks: list[int], pos_blobs: list[bytes], vel_blobs: list[bytes]
 ) -> tuple[str, int]:
-    """pedestrians.csv lines of one trial (vectorised: a trial has ~10^5 pedestrian rows).
+    """pedestrians.csv lines of one trial (one %-format per row: a trial has ~10^5 rows).
 
     Positions and velocities (stored as float32) are written with 4 decimals (0.1 mm)."""
     from server.study.store import decode_peds
 
-    if not ticks:
-        return "", 0
     pos = [decode_peds(b) for b in pos_blobs]
     vel = [decode_peds(b) for b in vel_blobs]
-    counts = np.array([p.shape[0] for p in pos])
-    if not counts.sum():
+    counts = np.array([a.shape[0] for a in pos], dtype=np.int64)
+    if not int(counts.sum()):
         return "", 0
-    p = np.concatenate(pos)
-    v = (
-        np.concatenate(vel)
-        if all(a.shape == b.shape for a, b in zip(pos, vel, strict=True))
-        else None
-    )
-    if v is None:  # inconsistent velocity blobs: leave velocities empty
-        v = np.full(p.shape, np.nan, dtype=np.float32)
-
-    def fmt(a: np.ndarray) -> list[str]:
-        return [f"{x:.4f}" if x == x else "" for x in a.tolist()]  # NaN -> empty
-
-    columns = [
-        [uid] * p.shape[0],
-        [str(t) for t in np.repeat(np.asarray(ticks), counts).tolist()],
-        [str(i) for i in np.concatenate([np.arange(c) for c in counts]).tolist()],
-        fmt(p[:, 0]),
-        fmt(p[:, 1]),
-        fmt(v[:, 0]),
-        fmt(v[:, 1]),
-    ]
-    lines = _join_columns(columns)
-    return "\n".join(lines) + "\n", len(lines)
+    p = np.concatenate(pos).astype(np.float64)
+    tick = np.repeat(np.asarray(ticks, dtype=np.int64), counts).tolist()
+    ped = np.concatenate([np.arange(c) for c in counts]).tolist()
+    prefix = uid.replace('"', "") + ","
+    if all(a.shape == b.shape for a, b in zip(pos, vel, strict=True)):
+        v = np.concatenate(vel).astype(np.float64)
+        cols = (tick, ped, p[:, 0].tolist(), p[:, 1].tolist(), v[:, 0].tolist(), v[:, 1].tolist())
+        template = prefix + "%d,%d,%.4f,%.4f,%.4f,%.4f\n"
+    else:  # inconsistent velocity blobs: leave the velocities empty
+        cols = (tick, ped, p[:, 0].tolist(), p[:, 1].tolist())
+        template = prefix + "%d,%d,%.4f,%.4f,,\n"
+    return "".join([template % row for row in zip(*cols, strict=True)]), len(tick)
 
 
 def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[str, Any]:
