@@ -4,7 +4,9 @@ Each case puts N pedestrians at random free places of hall-a (seeded), walking a
 1.3 m/s, with the robot driving among them; decide() is called `repeats` times while the crowd
 moves on by one tick per call (so the group tracker and the goal guide run as in a trial).
 As a peer reference, ORCA (RVO2, the `pyrvo` wheel, bench-only) steps the same crowd (robot +
-N agents) once per repeat: `orca_step_ms_median` times `do_step` alone.
+N agents) once per repeat: `orca_step_ms_median` times `do_step` alone. `decide_ms_*` are wall
+times; `decide_cpu_ms_*` the calling thread's CPU time (the same calls), which tells the cost
+apart from waiting for a core on a loaded machine.
 """
 
 from __future__ import annotations
@@ -88,12 +90,15 @@ def run_timing(repeats: int = 400, counts: tuple[int, ...] = (10, 50, 200)) -> d
         for k in range(20):  # warm-up (first path plan, caches)
             assistant.decide(_state(k, pos, vel), u)
         times = []
+        cpu = []
         tiers: dict[str, int] = {}
         d = None
         for k in range(repeats):
             state = _state(20 + k, pos + vel * (k * DT_S), vel)
             t0 = time.perf_counter()
+            c0 = time.thread_time()
             d = assistant.decide(state, u)
+            cpu.append(time.thread_time() - c0)
             times.append(time.perf_counter() - t0)
             tiers[d.tier] = tiers.get(d.tier, 0) + 1
         assert d is not None
@@ -103,6 +108,8 @@ def run_timing(repeats: int = 400, counts: tuple[int, ...] = (10, 50, 200)) -> d
                 "pedestrians": n,
                 "decide_ms_median": float(np.median(ms)),
                 "decide_ms_p99": float(np.percentile(ms, 99)),
+                "decide_cpu_ms_median": 1e3 * float(np.median(cpu)),
+                "decide_cpu_ms_p99": 1e3 * float(np.percentile(cpu, 99)),
                 "candidates": d.candidates,
                 "orca_step_ms_median": _orca_step_ms(pos, vel, repeats),
                 "tiers": tiers,

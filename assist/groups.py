@@ -104,6 +104,9 @@ def group_discs(
     return GroupDiscs(tuple(members), centre, rad, vel)
 
 
+_NO_GROUPS = GroupDiscs((), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)))
+
+
 class GroupTracker:
     """Smoothed pair relations keyed by pedestrian id; call `update` once per tick."""
 
@@ -136,6 +139,8 @@ class GroupTracker:
         None if the pedestrians changed since (then call `update`)."""
         if self._members is None or not np.array_equal(ids, self._ids):
             return None
+        if not self._members:
+            return _NO_GROUPS
         return group_discs(self._members, pos_m, vel_mps, radius_m)
 
     def update(

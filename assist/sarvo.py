@@ -109,6 +109,8 @@ class Assistant:
         self._group_t_s: float | None = None
         self._stuck_since_s: float | None = None
         self._escaping = False
+        self._goal_cmd_key: tuple[float, float, float] | None = None
+        self._goal_cmd = (0.0, 0.0)
 
     def _make_goal(self, goal_xy: tuple[float, float]) -> GoalGuide:
         p = self.params
@@ -162,6 +164,20 @@ class Assistant:
             )
             self._group_t_s = state.t_s
         return groups
+
+    def _goal_command(self, goal_v: np.ndarray, th: float) -> tuple[float, float]:
+        """v_goal as a command (nearest on the map's lattice), cached while v_goal and the
+        heading barely change."""
+        key = (float(goal_v[0]), float(goal_v[1]), th)
+        last = self._goal_cmd_key
+        if (
+            last is None
+            or abs(key[0] - last[0]) + abs(key[1] - last[1]) > 0.01
+            or abs(key[2] - last[2]) > 0.005
+        ):
+            self._goal_cmd = self.velocity_map.command_for(*key)
+            self._goal_cmd_key = key
+        return self._goal_cmd
 
     def _weights(self, state: WorldState, u: Command) -> tuple[float, float]:
         """(w1, w3), with the deadlock escape: after `stuck_after_s` of standing while the
@@ -224,7 +240,7 @@ class Assistant:
             sv, sw = 1.0 / p.v_max_mps, math.sqrt(p.omega_weight) / p.omega_max_radps
             cv = self._cand_v[idx] * sv
             cw = self._cand_w[idx] * sw
-            g = self.velocity_map.command_for(float(goal_v[0]), float(goal_v[1]), th)
+            g = self._goal_command(goal_v, th)
             targets = [(w1, u.v_mps * sv, u.omega_radps * sw)]
             if prev is not None and p.w2 > 0:
                 o = prev.v_opt
@@ -279,8 +295,8 @@ class Assistant:
         cv[-3], cw[-3] = u.v_mps, u.omega_radps
         cv[-2], cw[-2] = prev.v_mps, prev.omega_radps
         lx, ly = self._loc_x, self._loc_y
-        ex, ey = self.velocity_map.local(cv[-3:-1], cw[-3:-1])
-        lx[-3:-1], ly[-3:-1] = ex, ey
+        for j in (-3, -2):
+            lx[j], ly[j] = self.velocity_map.local_scalar(float(cv[j]), float(cw[j]))
         lx[-1] = ly[-1] = 0.0
 
         # (2) static pre-filter

@@ -33,7 +33,7 @@ class StaticFilter:
         step_s: float,
         accel_mps2: float,
         alpha_accel_radps2: float,
-        lookup_slack_m: float = 0.3,
+        lookup_slack_m: float = 0.1,
     ) -> None:
         self._distance = distance_fn
         self.robot_radius_m = robot_radius_m

@@ -22,6 +22,8 @@ one-to-one on the command range; `command_for` inverts by nearest neighbour on a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -75,6 +77,18 @@ class VelocityMap:
     def local(self, v_mps: np.ndarray, omega_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """V in the robot's frame."""
         return local_velocity(v_mps, omega_radps, self.offset_m, self.lookahead_s)
+
+    def local_scalar(self, v_mps: float, omega_radps: float) -> tuple[float, float]:
+        """`local` for one command, with scalar math (cheaper than numpy for one value)."""
+        tau, d = self.lookahead_s, self.offset_m
+        if tau <= 0.0:
+            return v_mps, omega_radps * d
+        a = omega_radps * tau
+        if abs(a) < 1e-6:
+            sinc, cosc = 1.0 - a * a / 6.0, 0.5 * a
+        else:
+            sinc, cosc = math.sin(a) / a, (1.0 - math.cos(a)) / a
+        return v_mps * sinc + d * (math.cos(a) - 1.0) / tau, v_mps * cosc + d * math.sin(a) / tau
 
     def world(
         self, v_mps: np.ndarray | float, omega_radps: np.ndarray | float, theta_rad: float
