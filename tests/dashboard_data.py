@@ -53,6 +53,8 @@ def metrics_for(condition: str, rng: random.Random) -> dict:
         "path_length_m": round(18.0 + e + rng.random(), 4),
         "trial_time_s": round(40.0 + 3 * e + 5 * rng.random(), 4),
         "mean_disagreement": round(0.05 * e + 0.02 * rng.random(), 5),
+        "min_clearance_m": round(0.2 + 0.1 * rng.random(), 4),
+        "min_time_to_collision_s": None,  # sim.metrics gives None when never on a collision course
         "reached_goal": True,
         "label": "not a number",
     }

@@ -110,7 +110,9 @@ def test_not_applicable_answers_are_missing_not_zero(exported):
     assert not [
         m for m in measures if m["condition"] == "MC" and m["measure"] == "mean_disagreement"
     ]
-    assert not [m for m in measures if m["measure"] in ("reached_goal", "label")]
+    assert not [
+        m for m in measures if m["measure"] in ("reached_goal", "label", "min_time_to_collision_s")
+    ]
 
 
 def test_export_is_in_the_audit_log_with_its_hash(exported, sessions):

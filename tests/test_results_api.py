@@ -69,8 +69,12 @@ def test_tables_and_summary(exp, shared):
     body = r.json()
     assert body["available"] is True
     assert body["table1_html"].startswith('<table class="socnav-table socnav-table1">')
-    for label in ("Personal space intrusions", "Trial time (s)", "Helpfulness"):
-        assert label in body["table1_html"]
+    t1 = body["table1_html"]
+    for label in ("Personal space intrusions", "Trial time (s)", "Minimum clearance (m)"):
+        assert label in t1
+    # Table I order: the paper's objective measures, other metrics, then the questionnaire
+    assert t1.index("Intimate space") < t1.index("Mean disagreement") < t1.index("Minimum cl")
+    assert t1.index("Minimum clearance") < t1.index("Helpfulness")
     assert "socnav-table2" in body["table2_html"] and "overall preference" in body["table2_html"]
     s = body["summary"]
     assert s["measures"]["personal_intrusions"]["n"] == 3

@@ -47,9 +47,23 @@ OBJECTIVE_SPECS: dict[str, MeasureSpec] = {
     "path_length_m": MeasureSpec(label="Path length", unit="m", negative=True),
     "trial_time_s": MeasureSpec(label="Trial time", unit="s", negative=True),
     "mean_disagreement": MeasureSpec(label="Mean disagreement", negative=True),
+    "intimate_s": MeasureSpec(label="Time in intimate space", unit="s", negative=True),
+    "personal_s": MeasureSpec(label="Time in personal space", unit="s", negative=True),
+    "social_s": MeasureSpec(label="Time in social space", unit="s"),
+    "min_clearance_m": MeasureSpec(label="Minimum clearance", unit="m"),
     "collisions": MeasureSpec(label="Collisions", negative=True),
+    "pedestrian_collisions": MeasureSpec(label="Collisions with people", negative=True),
+    "obstacle_collisions": MeasureSpec(label="Collisions with obstacles", negative=True),
+    "min_time_to_collision_s": MeasureSpec(label="Minimum time to collision", unit="s"),
+    "path_irregularity_rad_per_m": MeasureSpec(
+        label="Path irregularity", unit="rad/m", negative=True
+    ),
+    "steering_reversal_rate_per_min": MeasureSpec(
+        label="Steering reversal rate", unit="1/min", negative=True
+    ),
 }
-"""Labels, units and scale direction of the sim's per-trial metrics that the paper reports."""
+"""Labels, units and scale direction of sim.metrics' per-trial measures, in Table I order (the
+paper's first); other numeric metrics keep their key as label and follow in stored order."""
 
 
 @dataclass(frozen=True)
@@ -155,7 +169,8 @@ def analysis_config(config: dict[str, Any], measures: Iterable[str]) -> Analysis
     names = cfg.condition_names
     assisted = [c.name for c in cfg.conditions if c.assisted]
     specs: dict[str, MeasureSpec] = {}
-    for m in measures:
+    known = list(OBJECTIVE_SPECS)
+    for m in sorted(measures, key=lambda m: known.index(m) if m in known else len(known)):
         spec = OBJECTIVE_SPECS.get(m, MeasureSpec())
         if m in ASSISTED_ONLY:
             spec = spec.model_copy(update={"conditions": assisted})
