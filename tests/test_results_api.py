@@ -192,3 +192,22 @@ def test_export_download_is_audited(exp, shared, sessions):
         assert e.detail["study"] == name
     audit = exp.get("/api/admin/audit?limit=5").json()
     assert audit["chain_ok"] and any(x["action"] == "export" for x in audit["entries"])
+
+
+def test_table_files_and_exact_option(exp, shared):
+    sid = shared[0]
+    base = f"/api/admin/studies/{sid}/results"
+    t1 = exp.get(f"{base}/files/table1.csv")
+    assert t1.status_code == 200 and t1.headers["content-type"].startswith("text/csv")
+    assert t1.text.splitlines()[0].startswith("measure,label,row,MC,H,V-T,V-B,HV-T,HV-B")
+    tex = exp.get(f"{base}/files/table2.tex")
+    assert tex.status_code == 200 and "\\begin{tabular}" in tex.text
+    summary = exp.get(f"{base}/files/summary.json").json()
+    assert summary["options"]["exact"] is False
+    exact = exp.get(f"{base}/files/summary.json?exact=true").json()
+    assert exact["options"]["exact"] is True
+    a = summary["measures"]["helpfulness"]["posthoc"]
+    b = exact["measures"]["helpfulness"]["posthoc"]
+    assert [x["method"] for x in a] != [x["method"] for x in b]
+    assert exp.get(f"{base}?exact=true").json()["summary"]["options"]["exact"] is True
+    assert exp.get(f"{base}/files/secrets.txt").status_code == 404

@@ -55,7 +55,7 @@ def _study(db: Session, study_id: int) -> Study:
     return s
 
 
-def _summary(db: Session, s: Study) -> dict[str, Any] | None:
+def _summary(db: Session, s: Study, exact: bool = False) -> dict[str, Any] | None:
     """summary.json of the study's name, or None while it has no analysable data."""
     from server.analysis.dataset import DatasetError
     from server.analysis.from_db import study_data
@@ -65,19 +65,22 @@ def _summary(db: Session, s: Study) -> dict[str, Any] | None:
         data = study_data(db, s.name)
     except DatasetError:
         return None
-    return build_summary(data.observations, data.rankings, data.config)
+    return build_summary(data.observations, data.rankings, data.config, exact=exact)
 
 
 # ---------------------------------------------------------------- Table I, Table II, figure
 
 
+EXACT = Query(False, description="post-hoc p from the exact conditional distribution")
+
+
 @router.get("/studies/{study_id}/results", dependencies=authed)
-def results(study_id: int, db: Session = Depends(get_db)) -> dict[str, Any]:
+def results(study_id: int, exact: bool = EXACT, db: Session = Depends(get_db)) -> dict[str, Any]:
     """Table I and Table II as HTML fragments plus the full summary (as summary.json)."""
     from server.analysis.tables import table1_html, table2_html
 
     s = _study(db, study_id)
-    summary = _summary(db, s)
+    summary = _summary(db, s, exact)
     if summary is None:
         return {
             "available": False,
@@ -93,6 +96,45 @@ def results(study_id: int, db: Session = Depends(get_db)) -> dict[str, Any]:
         "preference_criterion": summary["preference_criterion"],
         "summary": summary,
     }
+
+
+TABLE_FILES = {
+    "table1.csv": ("table1_csv", "text/csv"),
+    "table1.tex": ("table1_latex", "text/x-tex"),
+    "table1.html": ("table1_html", "text/html"),
+    "table2.csv": ("table2_csv", "text/csv"),
+    "table2.tex": ("table2_latex", "text/x-tex"),
+    "table2.html": ("table2_html", "text/html"),
+    "posthoc.csv": ("posthoc_csv", "text/csv"),
+}
+
+
+@router.get("/studies/{study_id}/results/files/{name}", dependencies=authed)
+def result_file(
+    study_id: int, name: str, exact: bool = EXACT, db: Session = Depends(get_db)
+) -> Response:
+    """Table I / II as CSV, LaTeX or HTML, the post-hoc tests as CSV, or summary.json (as
+    `socnav analyze --study` writes them), as a download."""
+    import json
+
+    from server.analysis import tables
+
+    if name != "summary.json" and name not in TABLE_FILES:
+        raise _not_found(f"file ({', '.join(['summary.json', *TABLE_FILES])})", "name")
+    s = _study(db, study_id)
+    summary = _summary(db, s, exact)
+    if summary is None:
+        raise _not_found("results yet (no analysable data)", "study_id")
+    if name == "summary.json":
+        body, media = json.dumps(summary, indent=2, allow_nan=False) + "\n", "application/json"
+    else:
+        fn, media = TABLE_FILES[name]
+        body = getattr(tables, fn)(summary)
+    return Response(
+        body,
+        media_type=media,
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.get("/studies/{study_id}/results/figure.{fmt}", dependencies=authed)

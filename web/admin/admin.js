@@ -667,11 +667,12 @@ async function liveView() {
 
 // ---------------------------------------------------------------- results
 
-async function resultsView(id) {
+async function resultsView(id, exact = false) {
   const nav = navSeq;
+  const q = exact ? "?exact=true" : "";
   const [study, res, people] = await Promise.all([
     api("GET", `/api/admin/studies/${id}`),
-    api("GET", `/api/admin/studies/${id}/results`),
+    api("GET", `/api/admin/studies/${id}/results${q}`),
     api("GET", `/api/admin/studies/${id}/participants`),
   ]);
   const drill = table(
@@ -731,6 +732,27 @@ async function resultsView(id) {
       img,
     );
   }
+  const exactBox = h("input", { type: "checkbox", id: "exact", checked: exact });
+  exactBox.addEventListener("change", () => {
+    location.hash = `#/results/${id}${exactBox.checked ? "?exact=1" : ""}`;
+  });
+  const files = ["table1.csv", "table1.tex", "table2.csv", "table2.tex", "posthoc.csv", "summary.json"];
+  const downloads = h(
+    "p",
+    { class: "downloads" },
+    "Download: ",
+    files.map((f, i) => [
+      i ? " · " : "",
+      h("a", { href: `/api/admin/studies/${id}/results/files/${f}${q}`, download: f }, f),
+    ]),
+  );
+  const options = h(
+    "p",
+    { class: "options" },
+    exactBox,
+    " ",
+    h("label", { for: "exact" }, "Exact post-hoc p (conditional distribution, also with ties) instead of R's default"),
+  );
   const pm = res.summary.participant_measures || {};
   const pmRows = Object.entries(pm).map(([k, m]) =>
     h("tr", {}, h("th", { scope: "row" }, m.label || k), h("td", { class: "num" }, num(m.mean, 2)), h("td", { class: "num" }, num(m.sd, 2)), h("td", { class: "num" }, m.n)),
@@ -739,7 +761,9 @@ async function resultsView(id) {
   page(
     `Results: ${study.name}`,
     intro,
+    options,
     h("div", { class: "toolbar" }, exportButton(id)),
+    downloads,
     h("section", { "aria-labelledby": "t1-h" }, h("h2", { id: "t1-h" }, "Table I: objective and subjective measures"), t1),
     h("section", { "aria-labelledby": "t2-h" }, h("h2", { id: "t2-h" }, "Table II: rankings (Borda count)"), t2),
     h("section", { "aria-labelledby": "fig-h" }, h("h2", { id: "fig-h" }, "Preference figure"), figure),
@@ -828,7 +852,7 @@ const ROUTES = [
   [/^#\/study\/(\d+)$/, (m) => studyView(m[1])],
   [/^#\/participant\/(\d+)$/, (m) => participantView(m[1])],
   [/^#\/live$/, () => liveView()],
-  [/^#\/results\/(\d+)$/, (m) => resultsView(m[1])],
+  [/^#\/results\/(\d+)(\?exact=1)?$/, (m) => resultsView(m[1], Boolean(m[2]))],
   [/^#\/replay\/([\w-]+)$/, (m) => replayView(m[1])],
   [/^#\/audit$/, () => auditView()],
 ];
