@@ -118,6 +118,19 @@ def test_reaction_delay_hides_a_cue_that_is_too_fresh():
     assert op.suggestion(1.35, None) is None  # manual control shows nothing
 
 
+def test_red_trajectory_shows_v_opt_when_telemetry_carries_it():
+    op = Operator(load_layout("open"), OperatorParams(reaction_s=0.0))
+    tel = dict(guidance_visible=True, disagreement=0.4, steering_bars=(0.2, 0.0))
+    op.perceive(_obs(t_s=1.0, v_opt=(0.3, 0.6), **tel), Command(0.8, 0.3))
+    assert op.suggestion(1.0, "path") == Command(0.3, 0.6)
+    # Without v_opt the turn comes from the bars and the speed is inferred as slower.
+    op = Operator(load_layout("open"), OperatorParams(reaction_s=0.0))
+    op.perceive(_obs(t_s=1.0, **tel), Command(0.8, 0.3))
+    s = op.suggestion(1.0, "path")
+    assert s.omega_radps == pytest.approx(0.3 + 0.2 * 1.5)
+    assert s.v_mps == pytest.approx(0.8 - np.sqrt(0.4**2 - 0.2**2))
+
+
 def test_predict_pose_follows_the_arc():
     obs = _obs(x_m=0.0, y_m=0.0, v_mps=1.0, omega_radps=np.pi / 2)
     x, y, th = predict_pose(obs, 1.0)  # a quarter circle of radius 2/pi

@@ -232,16 +232,16 @@ class Operator:
             return None
         if cue == "bars" and max(obs.steering_bars) <= 0.02:
             return None
+        if cue == "path" and obs.v_opt is not None:
+            return self._clamp(*obs.v_opt)  # the red trajectory is the rollout of v_opt
         d_w = (obs.steering_bars[0] - obs.steering_bars[1]) * lim.omega_max_radps
         w = u.omega_radps + d_w
         v = u.v_mps
         if cue == "path":
-            # The red trajectory also shows the suggested speed: a shorter path is slower.
-            if obs.v_opt is not None:
-                v = obs.v_opt[0]
-            else:
-                dv = math.sqrt(max(0.0, obs.disagreement**2 - (d_w / lim.omega_max_radps) ** 2))
-                v = u.v_mps - dv * lim.v_max_mps
+            # Older servers send no v_opt: its turn from the bars, |dv| from the disagreement,
+            # assumed slower (a shorter red path).
+            dv = math.sqrt(max(0.0, obs.disagreement**2 - (d_w / lim.omega_max_radps) ** 2))
+            v = u.v_mps - dv * lim.v_max_mps
         return self._clamp(v, w)
 
     def command(self, now_s: float, cue: Cue | None = None) -> Command:
