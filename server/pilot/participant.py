@@ -195,10 +195,9 @@ class SimParticipant:
                     kind = step["kind"]
                     if kind == "consent":
                         st = await self._post("consent", {"agree": True, "submission_id": "c-1"})
-                    elif kind in ("trial", "break"):
-                        if kind == "break":
-                            st = await self._post("resume", {})
-                            continue
+                    elif kind == "break":  # e.g. a break left open by a previous run
+                        st = await self._post("resume", {})
+                    elif kind == "trial":
                         await self._trials()
                         st = await self._get_state()
                     elif kind == "questionnaire":
@@ -225,16 +224,27 @@ class SimParticipant:
         }
 
     async def _get_state(self) -> dict:
-        r = await self.http.get(f"/api/p/{self.o.token}/state")
-        if r.status_code != 200:
-            raise PilotError(f"GET state: {r.status_code} {r.text[:300]}")
-        return r.json()
+        return await self._request("GET", "state", None)
 
     async def _post(self, what: str, body: dict) -> dict:
-        r = await self.http.post(f"/api/p/{self.o.token}/{what}", json=body)
-        if r.status_code != 200:
-            raise PilotError(f"POST {what}: {r.status_code} {r.text[:300]}")
-        return r.json()
+        return await self._request("POST", what, body)
+
+    async def _request(self, method: str, what: str, body: dict | None) -> dict:
+        """One participant API call; transport errors and 5xx are retried with the same body
+        (every POST carries its submission id, so a retry never duplicates an answer)."""
+        for attempt in range(4):
+            try:
+                r = await self.http.request(method, f"/api/p/{self.o.token}/{what}", json=body)
+            except httpx.TransportError as exc:
+                err = f"{type(exc).__name__}: {exc}"
+            else:
+                if r.status_code == 200:
+                    return r.json()
+                err = f"{r.status_code} {r.text[:300]}"
+                if r.status_code < 500:
+                    break
+            await asyncio.sleep(0.5 * (attempt + 1))
+        raise PilotError(f"{method} {what}: {err}")
 
     async def _answer(self, step: dict) -> dict:
         if step.get("form") == "skill_confidence":
