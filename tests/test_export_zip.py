@@ -238,3 +238,21 @@ def test_analyze_study_reads_the_database(exported, db_url, tmp_path, monkeypatc
     assert summary["measures"]["personal_intrusions"]["n"] == 3
     assert summary["preference_criterion"] == "overall_preference"
     assert (tmp_path / "table1.html").exists() and (tmp_path / "preference.svg").exists()
+
+
+def test_fast_sample_lines_equal_the_csv_writer(exported, sessions):
+    sid = exported[3]
+    with sessions() as db:
+        p = db.scalar(select(Participant).where(Participant.study_id == sid))
+        t = db.scalar(select(Trial).where(Trial.participant_id == p.id, Trial.phase == "testing"))
+        rows = list(ex._sample_rows(db, t.id))
+    assert rows[0][14] is None  # the tick without a pedestrian near: empty clearance
+    for r in rows:
+        out = io.StringIO()
+        csv.writer(out, lineterminator="\n").writerow([ex._cell(v) for v in [t.uid, *r[:-2]]])
+        assert ex.sample_line(t.uid, r) == out.getvalue()
+    odd = list(rows[1])
+    odd[11] = 'a,"b'
+    assert ex.sample_line(t.uid, tuple(odd)) is None  # needs quoting: the csv writer does it
+    odd[11], odd[2] = "free", math.nan
+    assert ex.sample_line(t.uid, tuple(odd)) is None

@@ -344,6 +344,20 @@ def _sample_rows(db: Session, trial_id: int) -> Iterator[Any]:
     yield from db.execute(q)
 
 
+def sample_line(uid: str, r: Any) -> str | None:
+    """A samples.csv line from a `_sample_rows` row without the csv module (the common case:
+    finite floats, a plain tier name); None when the generic writer must quote or blank."""
+    floats = r[1:11] + r[12:14]
+    tier, clearance = r[11], r[14]
+    if not all(math.isfinite(x) for x in floats) or any(c in tier for c in ',"\n\r'):
+        return None
+    if clearance is not None and not math.isfinite(clearance):
+        return None
+    f = [repr(x) for x in floats]
+    tail = ["" if clearance is None else repr(clearance), "1" if r[15] else "0", str(r[16])]
+    return ",".join([uid, str(r[0]), *f[:10], tier, f[10], f[11], *tail]) + "\n"
+
+
 def pedestrian_lines(
     uid: str, ticks: list[int], pos_blobs: list[bytes], vel_blobs: list[bytes]
 ) -> tuple[str, int]:
@@ -433,7 +447,11 @@ def write_export(db: Session, study_name: str, out: IO[bytes] | Path) -> dict[st
         for t in trials:
             ticks, pos_blobs, vel_blobs = [], [], []
             for r in _sample_rows(db, t.id):
-                samples_e.row([t.uid, *r[:-2]])
+                line = sample_line(t.uid, r)
+                if line is None:
+                    samples_e.row([t.uid, *r[:-2]])
+                else:
+                    samples_e.raw(line, 1)
                 ticks.append(r[0])
                 pos_blobs.append(r[-2])
                 vel_blobs.append(r[-1])
