@@ -76,6 +76,7 @@ class ServerProcess:
                 if shards and all(s.get("warm") for s in shards):
                     return self
             time.sleep(0.2)
+        self.kill()  # never leave a half-started server behind
         raise TimeoutError(f"server did not start: {self.log_path.read_text()[-3000:]}")
 
     def kill(self) -> None:

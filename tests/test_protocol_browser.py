@@ -1,0 +1,114 @@
+"""The whole protocol walked through in Chromium by a (simulated) participant.
+
+Every step goes through the participant page: consent, the familiarization drive ("I'm
+ready"), the 12 learning and 18 testing trials (Space to start, then driving), the post-block
+questionnaires, skill confidence and the four rankings. The stick input comes from the pilot's
+operator model, sent through the page's own session connection (as its on-screen stick
+would); the server runs at 4x real time so the walk fits in CI.
+"""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import pytest
+
+from server.live.loadtest import Experimenter, ServerProcess
+from server.pilot.operator import Observation, Operator
+from sim.layout import load_layout
+from sim.state import Command
+from tests.test_participant_browser import CHROMIUM_ARGS
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+TIME_SCALE = 4.0
+DRIVE = """([x, y, seq]) => {
+  const d = window.socnavDrive;
+  if (seq > 0) d.client.send({type: "command", seq: 100000 + seq, x, y});
+  return {trial: d.trial, telemetry: d.telemetry || null};
+}"""
+
+
+def drive_trial(page, layout: str, seed: int) -> float:
+    """Start the ready trial with Space and drive it to the goal; the trial's sim time."""
+    page.wait_for_function("window.socnavDrive.trial.status === 'ready'", timeout=60000)
+    page.keyboard.press("Space")
+    page.wait_for_function("window.socnavDrive.trial.status === 'running'", timeout=20000)
+    op = Operator(load_layout(layout), seed=seed)
+    seq, cmd = 0, Command()
+    deadline = time.monotonic() + 90
+    last_t = None
+    while time.monotonic() < deadline:
+        seq += 1
+        x, y = op.axes(cmd)
+        got = page.evaluate(DRIVE, [x, y, seq])
+        if got["trial"]["status"] == "finished" or got["trial"].get("uid") is None:
+            return last_t or 0.0
+        tel = got["telemetry"]
+        if tel and tel.get("status") == "running":
+            obs = Observation.from_telemetry(tel)
+            op.perceive(obs, cmd)
+            cmd = op.command(obs.t_s)
+            last_t = tel["trial_clock_s"]
+        elif tel and tel.get("status") == "finished":
+            return last_t or 0.0
+        time.sleep(0.02)
+    raise AssertionError(f"trial in {layout} not finished in 90 s wall")
+
+
+@pytest.mark.timeout(1500)
+def test_whole_protocol_in_the_browser():
+    from playwright.sync_api import sync_playwright
+
+    env = {"SOCNAV_TIME_SCALE": str(TIME_SCALE)}
+    with ServerProcess(shards=1, env=env) as srv, sync_playwright() as p:
+        token = Experimenter(srv.base_url).enrol()
+        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"{srv.base_url}/p/{token}")
+        http = httpx.Client(base_url=srv.base_url, timeout=30)
+        seen: dict[str, int] = {}
+        for _ in range(200):
+            step = http.get(f"/api/p/{token}/state").json()["step"]
+            kind = step["kind"]
+            seen[kind] = seen.get(kind, 0) + 1
+            before = step["id"]
+            print(f"{time.strftime('%H:%M:%S')} {kind} {step['id']}", flush=True)
+            if kind == "done":
+                page.get_by_text("Thank you").first.wait_for()
+                break
+            if kind == "consent":
+                page.get_by_role("checkbox").check()
+                page.get_by_role("button", name="Continue").click()
+            elif kind == "trial" and step["phase"] == "familiarization":
+                page.wait_for_function("window.socnavDrive.trial.status === 'ready'")
+                page.get_by_role("button", name="I'm ready for the trials").click()
+            elif kind == "trial":
+                drive_trial(page, step["layout"], seed=len(seen) + seen[kind])
+            elif kind == "questionnaire":
+                fieldsets = page.locator("#page fieldset")
+                fieldsets.first.wait_for()
+                for i in range(fieldsets.count()):
+                    fieldsets.nth(i).locator("input[type=radio]").nth(4 - i % 3).check()
+                page.get_by_role("button", name="Continue").click()
+            elif kind == "ranking":
+                page.get_by_role("button", name="Move").first.wait_for()
+                page.get_by_role("button", name="Down").first.click()
+                page.get_by_role("button", name="Confirm this ranking").click()
+            else:
+                raise AssertionError(f"unexpected step {step}")
+            for _ in range(300):  # the step moves on (server side)
+                if http.get(f"/api/p/{token}/state").json()["step"]["id"] != before:
+                    break
+                time.sleep(0.2)
+            else:
+                raise AssertionError(f"stuck at {step}")
+        else:
+            raise AssertionError(f"protocol did not finish: {seen}")
+        state = http.get(f"/api/p/{token}/state").json()
+        assert state["participant"]["status"] == "completed"
+        assert seen["trial"] == 1 + 12 + 18
+        assert seen["questionnaire"] == 6 + 1  # post-block x 6, skill confidence
+        assert seen["ranking"] == 4
+        browser.close()
