@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -38,6 +39,7 @@ from server.live.seam import TrialSpec
 
 log = logging.getLogger(__name__)
 
+SWITCH_INTERVAL_S = 0.0005
 FRAME_WINDOW = 2
 """Frames in flight (sent, not yet acked) per session."""
 MAP_FPS = 10.0
@@ -383,4 +385,7 @@ class Shard:
 def shard_main(conn: Connection, config: dict[str, Any]) -> None:
     """Entry point of a shard process."""
     logging.basicConfig(level=config.get("log_level", "WARNING"))
+    # The tick thread shares the GIL with the frame threads; a short switch interval lets it
+    # take the GIL back within ~0.5 ms instead of 5 ms when its tick is due.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     Shard(conn, config).run()
