@@ -305,6 +305,7 @@ async def post_command(token: str, request: Request) -> JSONResponse:
     sess = runtime.sessions.get(token)
     if sess is None:
         return JSONResponse(_zero_tick().model_dump())
+    runtime.want_ticks(sess)
     await _on_device_state(runtime, sess, msg)
     return JSONResponse(_current_tick(sess).model_dump())
 

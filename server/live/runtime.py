@@ -117,6 +117,7 @@ class LiveSession:
     lock: asyncio.Lock = field(default_factory=asyncio.Lock)
     opened_at_s: float = field(default_factory=time.time)
     monitors: set[Monitor] = field(default_factory=set)
+    ticks_wanted: bool = False
     device_status: str | None = None
 
 
@@ -309,6 +310,14 @@ class LiveRuntime:
         old, sess.device = sess.device, box
         if old is not None:
             await old.close()
+        self.want_ticks(sess)
+
+    def want_ticks(self, sess: LiveSession) -> None:
+        """The shard sends per-tick decisions for this session from now on (a device channel,
+        websocket or HTTP, is in use)."""
+        if not sess.ticks_wanted:
+            sess.ticks_wanted = True
+            sess.shard.send(("device", sess.sid, True))
 
     async def detach_device(self, sess: LiveSession, box: Outbox) -> None:
         if sess.device is not box:

@@ -7,7 +7,7 @@ sharing one GIL. One pipe connects each shard to the web process; messages are t
 web -> shard: ("open", sid, spec) ("close", sid) ("command", sid, seq, x, y)
   ("command_vw", sid, seq, v, omega) ("ack", sid, frame_seq) ("viewer", sid, connected)
   ("start", sid) ("pause", sid, reason) ("resume", sid) ("finish", sid, kind) ("stop",)
-  ("monitor", sid, on)
+  ("monitor", sid, on) ("device", sid, on)
 shard -> web: ("frame", sid, bytes) ("map", sid, bytes) ("telemetry", sid, dict) ("tick", sid, dict)
   ("opened", sid, uid) ("finished", sid, uid, metrics) ("stats", dict) ("error", sid, text)
 
@@ -69,6 +69,7 @@ class _Slot:
     viewer: bool = False
     tick_seq: int = 0
     monitored: bool = False
+    device: bool = False
     map_seq: int = 0
     map_rendering: bool = False
     render_ms: list[float] = field(default_factory=list)
@@ -96,6 +97,7 @@ class Shard:
         self.lag_hist = np.zeros(LAG_BINS + 1, dtype=np.int64)
         self._opening: dict[str, str] = {}
         self._viewers: dict[str, bool] = {}
+        self._devices: dict[str, bool] = {}
         self._loader = ThreadPoolExecutor(1, "loader")
         self.warm = False
         self._running = True
@@ -213,6 +215,8 @@ class Shard:
             return
         if kind == "viewer":
             self._viewers[sid] = bool(msg[2])
+        if kind == "device":
+            self._devices[sid] = bool(msg[2])
         if kind == "close":
             self._opening.pop(sid, None)
         slot = self.slots.get(sid)
@@ -231,6 +235,8 @@ class Shard:
                 slot.acked_seq = seq
         elif kind == "monitor":
             slot.monitored = bool(msg[2])
+        elif kind == "device":
+            slot.device = bool(msg[2])
         elif kind == "viewer":
             slot.viewer = bool(msg[2])
             slot.in_flight, slot.acked_seq = 0, slot.frame_seq
@@ -260,7 +266,7 @@ class Shard:
         del self._opening[sid]
         old = self.slots.get(sid)
         viewer = old.viewer if old else self._viewers.get(sid, False)
-        self.slots[sid] = _Slot(sid, core, viewer=viewer)
+        self.slots[sid] = _Slot(sid, core, viewer=viewer, device=self._devices.get(sid, False))
         self.send(("opened", sid, core.spec.uid))
 
     # -- per tick ----------------------------------------------------------------------------
@@ -273,24 +279,8 @@ class Shard:
                 self.recorder.sample(uid, out.sample)
             for ev in out.events:
                 self.recorder.event(uid, ev)
-            d = out.decision
-            haptic = core.spec.haptic and core.status == "running"
-            slot.tick_seq += 1
-            self.send(
-                (
-                    "tick",
-                    slot.sid,
-                    {
-                        "seq": slot.tick_seq,
-                        "vopt_v_mps": float(d.v_opt.v_mps),
-                        "vopt_omega_radps": float(d.v_opt.omega_radps),
-                        "fx_n": float(d.force[0]) if haptic else 0.0,
-                        "fy_n": float(d.force[1]) if haptic else 0.0,
-                        "haptic_enabled": haptic,
-                        "trial": core.status if core.status != "paused" else "ready",
-                    },
-                )
-            )
+            if slot.device:
+                self._send_tick(slot, out.decision)
             if out.finished:
                 self._finished(slot)
         if slot.monitored and self._map_tick and not slot.map_rendering:
@@ -332,6 +322,27 @@ class Shard:
             except Exception:
                 log.exception("shard: warming up %s failed", name)
         self.warm = True
+
+    def _send_tick(self, slot: _Slot, d) -> None:
+        """The decision for the joystick bridge (only while a device channel is in use)."""
+        core = slot.core
+        haptic = core.spec.haptic and core.status == "running"
+        slot.tick_seq += 1
+        self.send(
+            (
+                "tick",
+                slot.sid,
+                {
+                    "seq": slot.tick_seq,
+                    "vopt_v_mps": float(d.v_opt.v_mps),
+                    "vopt_omega_radps": float(d.v_opt.omega_radps),
+                    "fx_n": float(d.force[0]) if haptic else 0.0,
+                    "fy_n": float(d.force[1]) if haptic else 0.0,
+                    "haptic_enabled": haptic,
+                    "trial": core.status if core.status != "paused" else "ready",
+                },
+            )
+        )
 
     def _build(self, sid: str, spec: TrialSpec) -> None:
         try:
