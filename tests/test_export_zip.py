@@ -33,7 +33,7 @@ def exported(db_url, sessions, tmp_path_factory):
     sid, name, _ = populated_study(db_url, sessions)
     path = tmp_path_factory.mktemp("export") / "study.zip"
     with sessions() as db:
-        summary = ex.export_study(db, name, path, actor="test:export")
+        summary = ex.export_study(db, name, path, actor="cli:test-export")
     return name, path, summary, sid
 
 
@@ -125,7 +125,7 @@ def test_export_is_in_the_audit_log_with_its_hash(exported, sessions):
         )
         mine = [e for e in entries if e.detail.get("sha256") == digest]
         assert len(mine) == 1
-        assert mine[0].actor == "test:export" and mine[0].target == f"study:{sid}"
+        assert mine[0].actor == "cli:test-export" and mine[0].target == f"study:{sid}"
         assert mine[0].detail["study"] == name
         assert audit.verify_chain(db)[0]
 
