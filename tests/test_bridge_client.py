@@ -3,7 +3,6 @@
 import asyncio
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,14 +14,9 @@ from bridge.devices.sim import Hand, SimDevice
 from bridge.forceloop import ForceLoop, LoopOutput, SetpointBox
 from bridge.protocol import DeviceHello
 from bridge.testpeer import PeerState, serve_peer
+from server.live.loadtest import free_port
 
 HELLO = DeviceHello(device="sim", force_capable=True, loop_hz=1000.0)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_device_url() -> None:

@@ -20,15 +20,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+from tests.browser import CHROMIUM, launch_chromium
 
 pytestmark = [
     pytest.mark.browser,
@@ -79,7 +71,7 @@ def test_dashboard_end_to_end(tmp_path):
     errors: list[str] = []
 
     with ServerProcess(shards=1) as srv, sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        browser = launch_chromium(pw)
         page = browser.new_page(viewport={"width": 1400, "height": 900}, accept_downloads=True)
         page.on("pageerror", lambda e: errors.append(str(e)))
         url = dashboard_url(srv.base_url)

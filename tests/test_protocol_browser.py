@@ -18,7 +18,7 @@ from server.live.loadtest import Experimenter, ServerProcess
 from server.pilot.operator import Observation, Operator
 from sim.layout import load_layout
 from sim.state import Command
-from tests.test_participant_browser import CHROMIUM_ARGS
+from tests.browser import launch_chromium
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -64,7 +64,7 @@ def test_whole_protocol_in_the_browser():
     env = {"SOCNAV_TIME_SCALE": str(TIME_SCALE)}
     with ServerProcess(shards=1, env=env) as srv, sync_playwright() as p:
         token = Experimenter(srv.base_url).enrol()
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+        browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(f"{srv.base_url}/p/{token}")
         http = httpx.Client(base_url=srv.base_url, timeout=30)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.browser import launch_chromium
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 WEB = Path(__file__).resolve().parents[1] / "web"
@@ -63,10 +65,7 @@ def browser():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path="/usr/bin/chromium",
-            args=["--no-sandbox", "--disable-gpu", "--no-first-run"],
-        )
+        b = launch_chromium(p)
         yield b
         b.close()
 
