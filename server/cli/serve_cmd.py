@@ -36,6 +36,8 @@ def serve(
     overrides = {k: v for k, v in {"host": host, "port": port, "live_shards": shards}.items() if v}
     settings = Settings(**overrides)
     info = prepare(settings)
+    if settings.secret_key == Settings.model_fields["secret_key"].default:
+        typer.echo("  note: the default secret key is in use; set SOCNAV_SECRET_KEY for a study")
     base = settings.public_url or f"http://{settings.host}:{settings.port}"
     typer.echo(f"socnav-assist serving on {base}/  (database: {settings.database_url})")
     typer.echo(f"  admin dashboard:  {base}/admin/   login {info.username} / {info.password}")
