@@ -222,6 +222,7 @@ def _check_pilot(r: subprocess.CompletedProcess, participants: int, trials_each:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # the CLI's own limit below; the suite's default is 300 s
 def test_pilot_demo_study_on_sqlite(tmp_path):
     """The paper's protocol (1 + 12 + 18 trials) for two participants at speed 10."""
     db_url = f"sqlite:///{tmp_path / 'pilot.db'}"
@@ -240,6 +241,7 @@ SHORT_STUDY = "pilot: short protocol"
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_pilot_short_study_on_postgres(tmp_path, pg_databases):
     """A one-trial-per-block version of the demo study, on PostgreSQL, with `--url`."""
     from server.live.loadtest import DEFAULT_SECRET, Experimenter, ServerProcess
