@@ -289,8 +289,7 @@ class LiveRuntime:
         old, sess.browser = sess.browser, box
         if old is not None:  # the page was opened again elsewhere: the newest one drives
             await old.close()
-            with contextlib.suppress(Exception):
-                await old.ws.close(CLOSE_REPLACED, "opened in another window")
+            self._spawn(_close_quietly(old.ws, CLOSE_REPLACED, "opened in another window"))
         self._cancel_grace(sess)
         sess.shard.send(("viewer", sess.sid, True))
         if sess.status == "paused":
@@ -469,6 +468,12 @@ class LiveRuntime:
             st = {k: v for k, v in s.stats.items() if with_histogram or k != "lag_hist"}
             shards.append({"index": s.index, "sessions": s.sessions, **st})
         return {"sessions": len(self.sessions), "shards": shards}
+
+
+async def _close_quietly(ws: Any, code: int, reason: str) -> None:
+    """Close a websocket that may already be going away (never blocks the caller)."""
+    with contextlib.suppress(Exception):
+        await ws.close(code, reason)
 
 
 def _public_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
