@@ -291,10 +291,12 @@ class LiveRuntime:
             await old.close()
             self._spawn(_close_quietly(old.ws, CLOSE_REPLACED, "opened in another window"))
         self._cancel_grace(sess)
-        sess.shard.send(("viewer", sess.sid, True))
+        # Resume before the shard learns of the viewer: the pipe keeps order, so every
+        # telemetry the new page gets is from after the resume (never a stale "paused").
         if sess.status == "paused":
             sess.shard.send(("resume", sess.sid))
             sess.status = "running"
+        sess.shard.send(("viewer", sess.sid, True))
         await self.load_current(sess)
 
     async def detach_browser(self, sess: LiveSession, box: Outbox) -> None:
