@@ -1,7 +1,8 @@
 """`socnav bench assist --closed-loop`: simulated trials under three controllers.
 
-A scripted operator drives straight at the goal along the layout's shortest path
-(`sim.paths.path_operator`, pure pursuit, no avoidance of people). The robot executes:
+A scripted operator drives straight at the goal along the layout's shortest path from where
+the robot is (`sim.paths.ReplanningOperator`: pure pursuit, re-planned when the robot was moved
+more than 0.75 m off the path; no avoidance of people). The robot executes:
 - `unassisted`: the operator's command as is;
 - `sarvo`: SA-RVO's v_opt for that command;
 - `orca`: the velocity ORCA (RVO2 via the `pyrvo` wheel, bench-only) chooses for the robot
@@ -25,7 +26,7 @@ import numpy as np
 from assist.params import AssistParams
 from assist.sarvo import Assistant
 from sim.metrics import INTIMATE_M, PERSONAL_M, Trajectory, collisions, intrusions, min_clearance_m
-from sim.paths import path_operator
+from sim.paths import ReplanningOperator
 from sim.state import Command, WorldState
 from sim.world import World
 
@@ -87,7 +88,7 @@ def run_trial(
     """One closed-loop trial; returns its measures."""
     world = World()
     state = world.reset(layout, scenario, seed)
-    operator = path_operator(world.layout)
+    operator = ReplanningOperator(world.layout)
     p = params if params is not None else AssistParams()
     assistant = Assistant(world.layout, p)
     choose: Callable[[WorldState, Command], Command]

@@ -53,6 +53,23 @@ class ConeSet:
     def n(self) -> int:
         return int(self.rel_pos_m.shape[0])
 
+    def as_float32(self) -> ConeSet:
+        """The same cones in single precision (for the vectorised membership test)."""
+        f = np.float32
+        same = self.apex_personal_mps is self.apex_mps
+        apex = self.apex_mps.astype(f)
+        return ConeSet(
+            self.rel_pos_m.astype(f),
+            apex,
+            apex if same else self.apex_personal_mps.astype(f),
+            self.radius_personal_m.astype(f),
+            self.radius_intimate_m.astype(f),
+            self.radius_contact_m.astype(f),
+            self.is_group,
+            self.horizon_s,
+            self.personal_horizon_s,
+        )
+
     def subset(self, keep: np.ndarray) -> ConeSet:
         """Only the obstacles where `keep` is true."""
         return ConeSet(
@@ -191,6 +208,11 @@ def evaluate(
     if cones.n == 0:
         z = np.zeros(n_c, dtype=bool)
         return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
+    # single precision for the (M, C) arrays: about 3x faster, and its error on d^2 (relative
+    # 1e-7 of |p|^2 <= a few hundred m^2) is far below a millimetre of clearance
+    exact = (vx, vy, cones)
+    cones = cones.as_float32()
+    vx, vy = np.asarray(vx, dtype=np.float32), np.asarray(vy, dtype=np.float32)
     a, b, pp = _pair_terms(vx, vy, cones)
     r_p2 = cones.radius_personal_m * cones.radius_personal_m
     r_i2 = cones.radius_intimate_m * cones.radius_intimate_m
@@ -220,6 +242,9 @@ def evaluate(
         want_ttc = bool(unsafe_i.all())
     ttc = None
     if want_ttc:
+        # double precision: times are reported, and this runs only in the fallback
+        vx, vy, cones = exact
+        a, b, pp = _pair_terms(vx, vy, cones)
         c = pp - (cones.radius_contact_m * cones.radius_contact_m)[:, None]
         disc = b * b - a * c
         hit = (b > 0.0) & (disc >= 0.0)

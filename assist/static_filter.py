@@ -102,11 +102,16 @@ class StaticFilter:
         need_u = bound_u < self.robot_radius_m + self.lookup_slack_m
         if not need_u.any():
             return bound_u.min(axis=1)[v_idx] - self.robot_radius_m
-        bound = bound_u[v_idx]
-        need = need_u[v_idx]
-        ds = ds_u[v_idx]
-        sx = ds * c_u[w_idx]
-        ds *= s_u[w_idx]
+        # only the candidates whose speed needs a look-up, and only up to its last step
+        k_max = int(np.flatnonzero(need_u.any(axis=0))[-1]) + 1
+        rows = np.flatnonzero(need_u.any(axis=1)[v_idx])
+        vr, wr = v_idx[rows], w_idx[rows]
+        out = bound_u.min(axis=1)[v_idx]
+        bound = bound_u[vr, :k_max]
+        need = need_u[vr, :k_max]
+        ds = ds_u[vr, :k_max]
+        sx = ds * c_u[wr, :k_max]
+        ds *= s_u[wr, :k_max]
         np.cumsum(sx, axis=1, out=sx)
         np.cumsum(ds, axis=1, out=ds)
         pts = np.empty((int(np.count_nonzero(need)), 2))
@@ -115,7 +120,11 @@ class StaticFilter:
         pts[:, 0] += x0
         pts[:, 1] += y0
         bound[need] = self._distance(pts)
-        return bound.min(axis=1) - self.robot_radius_m
+        low = bound.min(axis=1)
+        if k_max < bound_u.shape[1]:
+            np.minimum(low, bound_u[vr, k_max:].min(axis=1), out=low)
+        out[rows] = low
+        return out - self.robot_radius_m
 
     def safe_mask(self, clearance_m: np.ndarray, margin_m: float) -> np.ndarray:
         """Candidates keeping `margin_m`; if none does, those with the largest clearance.

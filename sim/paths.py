@@ -256,3 +256,51 @@ def path_operator(
     )
     e = np.array([layout.goal.x_m, layout.goal.y_m]) if goal_xy is None else np.asarray(goal_xy)
     return PathFollower(shortest_path(layout, s, e, clearance_m), **follower_kwargs)
+
+
+@dataclass
+class ReplanningOperator:
+    """Pure pursuit along the shortest path to the goal from where the robot is.
+
+    Like `path_operator`, but when the robot has been moved off its path (farther than
+    `replan_off_path_m`, e.g. by an assistant that detoured around people or around the
+    other end of a table) the path is planned again from the robot's position, as a person
+    steering for the goal would; a follower whose progress only moves forward would
+    otherwise keep pursuing a point behind a table. Ignores people.
+    """
+
+    layout: Layout
+    goal_xy: np.ndarray | None = None
+    clearance_m: float = 0.45
+    replan_off_path_m: float = 0.75
+    replans: int = 0
+    _follower: PathFollower | None = None
+
+    def _plan(self, xy: np.ndarray) -> None:
+        goal = (
+            np.array([self.layout.goal.x_m, self.layout.goal.y_m])
+            if self.goal_xy is None
+            else np.asarray(self.goal_xy, dtype=np.float64)
+        )
+        for clearance in (self.clearance_m, 0.5 * self.clearance_m):
+            try:
+                path = shortest_path(self.layout, xy, goal, clearance)
+                break
+            except NoPathError:
+                continue
+        else:
+            path = np.stack([xy, goal])
+        self._follower = PathFollower(path)
+        self.replans += 1
+
+    def command(self, robot: RobotState) -> Command:
+        """The pursuit command for `robot`, re-planning first when it is off the path."""
+        xy = np.array([robot.x_m, robot.y_m])
+        if self._follower is None:
+            self._plan(xy)
+        assert self._follower is not None
+        _, off_m = project_on_path(self._follower.path, xy)
+        if off_m > self.replan_off_path_m:
+            self._plan(xy)
+        assert self._follower is not None
+        return self._follower.command(robot)
