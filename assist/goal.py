@@ -59,6 +59,19 @@ class GoalGuide:
             target = point_at(self.path, s + self._lookahead)
         return target
 
+    def velocity_to_path(self, xy: np.ndarray, lookahead_m: float) -> np.ndarray:
+        """`speed_mps` towards the path point `lookahead_m` beyond the closest one: back onto
+        the path when the robot has come off it (the deadlock escape's direction)."""
+        if self.path is None:
+            self._plan(xy)
+        assert self.path is not None
+        s, _ = project_on_path(self.path, xy)
+        delta = point_at(self.path, s + lookahead_m) - xy
+        dist = float(np.hypot(delta[0], delta[1]))
+        if dist < 1e-9:
+            return np.zeros(2)
+        return delta * (self._speed / dist)
+
     def velocity(self, xy: np.ndarray) -> np.ndarray:
         """v_goal (2,): `speed_mps` towards the pursued point, slowing within 1 m of the goal.
 

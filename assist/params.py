@@ -91,6 +91,14 @@ class AssistParams(BaseModel):
     intimate_margin_m: float = Field(
         0.45, gt=0, description="Intimate-space clearance, edge to edge (Hall 1966, DESIGN)."
     )
+    intimate_buffer_m: float = Field(
+        0.25,
+        ge=0,
+        description="Added to the intimate cones' clearance (not to the measured band): "
+        "the pedestrians' motion is predicted as straight, but they swerve, and whoever "
+        "walks into a robot that kept exactly 0.45 m enters its intimate space (tuned: "
+        "0.25 m cut intimate entries per closed-loop trial from 6.0 to 2.9).",
+    )
     personal_tier_slack: float = Field(
         math.inf,
         ge=0,
@@ -136,8 +144,17 @@ class AssistParams(BaseModel):
         2.0,
         gt=0,
         description="Deadlock escape (beyond the paper): after this long standing while the "
-        "operator asks to drive, v_opt follows v_goal (w1 = 0, w3 = 1) until the robot moves "
-        "(tuned; VO methods stall in front of a table corner or a standing group).",
+        "operator asks to drive, the robot heads back onto the goal path for escape_s "
+        "(tuned; VO methods stall in front of a "
+        "table corner, where stop is the allowed command nearest to any forward target, or "
+        "in front of people).",
+    )
+    escape_s: float = Field(1.0, gt=0, description="How long an escape lasts (tuned).")
+    escape_lookahead_m: float = Field(
+        0.3,
+        ge=0,
+        description="The escape steers for the goal path's point this far beyond the "
+        "closest one (back onto the path, which keeps clearance from the tables; tuned).",
     )
     goal_lookahead_m: float = Field(
         1.5, gt=0, description="v_goal points at the shortest path this far ahead (tuned)."
@@ -192,8 +209,10 @@ class AssistParams(BaseModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> AssistParams:
-        if self.intimate_margin_m > self.personal_margin_m:
-            raise ValueError("intimate_margin_m must not exceed personal_margin_m")
+        if self.intimate_margin_m + self.intimate_buffer_m > self.personal_margin_m:
+            raise ValueError(
+                "intimate_margin_m + intimate_buffer_m must not exceed personal_margin_m"
+            )
         if self.static_step_s > self.static_horizon_s:
             raise ValueError("static_step_s must not exceed static_horizon_s")
         if self.path_step_s > self.path_horizon_s:

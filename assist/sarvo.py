@@ -36,6 +36,10 @@ from sim.state import Command, WorldState
 N_EXTRA = 3
 """Candidates added to the grid each tick: u_op, the previous v_opt, stop."""
 
+STANDING_PENALTY = 10.0
+"""Added to the cost of standing still during the deadlock escape (above any other cost in
+normalised axes, so the robot stands only when nothing else is allowed)."""
+
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
@@ -108,7 +112,8 @@ class Assistant:
         self.last_groups: GroupDiscs | None = None
         self._group_t_s: float | None = None
         self._stuck_since_s: float | None = None
-        self._escaping = False
+        self._escape_since_s = 0.0
+        self._escape_until_s: float | None = None
         self._goal_cmd_key: tuple[float, float, float] | None = None
         self._goal_cmd = (0.0, 0.0)
 
@@ -128,7 +133,7 @@ class Assistant:
         self.last_groups = None
         self._group_t_s = None
         self._stuck_since_s = None
-        self._escaping = False
+        self._escape_until_s = None
         self._groups.reset()
         if goal_xy is not None:
             self._goal = self._make_goal(goal_xy)
@@ -179,22 +184,28 @@ class Assistant:
             self._goal_cmd_key = key
         return self._goal_cmd
 
-    def _weights(self, state: WorldState, u: Command) -> tuple[float, float]:
-        """(w1, w3), with the deadlock escape: after `stuck_after_s` of standing while the
-        operator asks to drive, follow v_goal (w1 -> 0, w3 -> 1) until the robot moves."""
+    def _stalled(self, state: WorldState, u: Command) -> bool:
+        """The deadlock escape: after `stuck_after_s` of standing while the operator asks to
+        drive, the robot steers back onto the goal path for `escape_s`; then the operator's
+        intent rules again."""
         p = self.params
+        t = state.t_s
+        if self._escape_until_s is not None:
+            if self._escape_since_s <= t < self._escape_until_s:
+                return True
+            self._escape_until_s = None
         moving = abs(state.robot.v_mps) > 0.1
         wants = u.v_mps > 0.2
-        if moving or not wants:
+        if moving or not wants or (self._stuck_since_s is not None and t < self._stuck_since_s):
+            self._stuck_since_s = None if (moving or not wants) else t
+            return False
+        if self._stuck_since_s is None:
+            self._stuck_since_s = t
+        elif t - self._stuck_since_s >= p.stuck_after_s:
+            self._escape_since_s, self._escape_until_s = t, t + p.escape_s
             self._stuck_since_s = None
-            self._escaping = self._escaping and not moving and wants
-        elif self._stuck_since_s is None:
-            self._stuck_since_s = state.t_s
-        elif state.t_s - self._stuck_since_s >= p.stuck_after_s:
-            self._escaping = True
-        if self._escaping:
-            return 0.0, 1.0
-        return p.w1, p.w3
+            return True
+        return False
 
     def static_safe_nearest(self, state: WorldState, command: Command) -> Command:
         """The statically safe candidate nearest to `command` (normalised axes); the command
@@ -231,10 +242,12 @@ class Assistant:
         goal_v: np.ndarray,
         w1: float,
         w3: float,
+        smooth: bool = True,
     ) -> np.ndarray:
-        """w1 G1 + w2 G2 + w3 G3 for the candidates `idx` (their 2D velocities vx, vy)."""
+        """w1 G1 + w2 G2 + w3 G3 for the candidates `idx` (their 2D velocities vx, vy);
+        without G2 unless `smooth`."""
         p = self.params
-        prev = self.previous
+        prev = self.previous if smooth else None
         if p.objective_space == "command":
             # normalised joystick axes: the metric of the operator's intent and of the force
             sv, sw = 1.0 / p.v_max_mps, math.sqrt(p.omega_weight) / p.omega_max_radps
@@ -336,7 +349,7 @@ class Assistant:
             is_group,
             p.robot_radius_m,
             p.personal_margin_m,
-            p.intimate_margin_m,
+            p.intimate_margin_m + p.intimate_buffer_m,
             p.alpha,
             p.cone_horizon_s,
             p.fallback_buffer_m,
@@ -349,8 +362,23 @@ class Assistant:
         # (5) objective, paper eq. 2
         vpx, vpy = to_world(lx[-3], ly[-3], th)
         goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
-        w1, w3 = self._weights(state, u)
-        cost = self._objective(idx, vx, vy, u, th, goal_v, w1, w3)
+        if self._stalled(state, u):
+            # deadlock escape: head back onto the goal path (v_goal towards the path point
+            # escape_lookahead_m ahead), standing only if nothing else is allowed. At a table
+            # corner with forward statically unsafe, stop is the command nearest to any
+            # forward target (the operator's, v_goal's), so the robot would wait for ever;
+            # it turns towards the path instead, or backs off, and then drives on
+            to_path = self._goal.velocity_to_path(np.array([r.x_m, r.y_m]), p.escape_lookahead_m)
+            target = Command(
+                *self.velocity_map.command_for(float(to_path[0]), float(to_path[1]), th)
+            )
+            cost = self._objective(idx, vx, vy, target, th, goal_v, 1.0, 0.0, smooth=False)
+            standing = (np.abs(cv[idx]) < 0.1 * p.v_max_mps) & (
+                np.abs(cw[idx]) < 0.2 * p.omega_max_radps
+            )
+            cost[standing] += STANDING_PENALTY
+        else:
+            cost = self._objective(idx, vx, vy, u, th, goal_v, p.w1, p.w3)
 
         # (4) tiers
         tier: Tier

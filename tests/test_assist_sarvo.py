@@ -40,7 +40,7 @@ def _cones_for(a: Assistant, state, decision):
         np.zeros(pos.shape[0], bool),
         p.robot_radius_m,
         p.personal_margin_m,
-        p.intimate_margin_m,
+        p.intimate_margin_m + p.intimate_buffer_m,
         p.alpha,
         p.cone_horizon_s,
         p.fallback_buffer_m,
@@ -238,7 +238,8 @@ def test_a_standing_group_is_not_cut_through():
     # control: with only intimate-space cones around the members and no group detection, the
     # same drive does go through the gap
     loose = Assistant(
-        load_layout("open"), AssistParams(group_distance_m=0.5, personal_margin_m=0.45)
+        load_layout("open"),
+        AssistParams(group_distance_m=0.5, personal_margin_m=0.45, intimate_buffer_m=0.0),
     )
     assert _crosses(_drive(loose, ped, np.zeros((2, 2)), (16.0, 6.0), seconds=10), 0, 1)
 

@@ -1,0 +1,54 @@
+"""The closed loop's scripted operator re-plans the shortest path when moved off it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.layout import load_layout
+from sim.paths import PathFollower, ReplanningOperator, project_on_path
+from sim.state import RobotState
+
+
+def _robot(x: float, y: float, theta: float = 0.0) -> RobotState:
+    return RobotState(x, y, theta, 0.0, 0.0, 0.3)
+
+
+def test_operator_replans_from_where_an_assistant_moved_the_robot():
+    hall = load_layout("hall-a")
+    op = ReplanningOperator(hall)
+    op.command(_robot(1.5, 6.0))
+    assert op.replans == 1
+    first = op._follower.path.copy()
+    # detoured round the far (north) side of table-9 (5.6-7.4 x 5.6-6.4); the path runs south
+    robot = _robot(6.5, 7.5)
+    assert project_on_path(first, np.array([6.5, 7.5]))[1] > 0.75
+    op.command(robot)
+    assert op.replans == 2
+    assert np.allclose(op._follower.path[0], [6.5, 7.5])
+    # the new pursued point is ahead of the robot towards the goal, not back behind the table
+    target = op._follower.lookahead_point(np.array([6.5, 7.5]))
+    assert target[0] > 6.5 and math.hypot(*(target - [6.5, 7.5])) < 1.5
+
+
+def test_operator_keeps_its_path_while_the_robot_stays_near_it():
+    hall = load_layout("hall-a")
+    op = ReplanningOperator(hall)
+    op.command(_robot(1.5, 6.0))
+    path = op._follower.path
+    s, _ = project_on_path(path, np.array([3.0, 5.0]))
+    near = path[1] + np.array([0.0, 0.3])
+    op.command(_robot(float(near[0]), float(near[1])))
+    assert op.replans == 1 and op._follower.path is path
+    assert s > 0.0
+
+
+def test_a_follower_alone_keeps_pursuing_its_old_path():
+    # why the re-planning is needed: progress never moves back, so a follower whose robot was
+    # moved far off keeps steering for a point of its old path
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    f = PathFollower(path)
+    f.lookahead_point(np.array([6.0, 0.0]))
+    target = f.lookahead_point(np.array([2.0, -3.0]))
+    assert target[0] > 6.0
