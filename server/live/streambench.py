@@ -59,6 +59,32 @@ def _client(base_url: str, token: str, seconds: float, out: mp.Queue) -> None:
     )
 
 
+def _sleep_loop_lags(seconds: float, tick_hz: float, out: mp.Queue) -> None:
+    """The lags of a bare absolute-schedule sleep loop (no work): the machine's floor."""
+    dt_s, lags = 1.0 / tick_hz, []
+    t0 = time.monotonic()
+    for n in range(int(seconds * tick_hz)):
+        lags.append((time.monotonic() - (t0 + n * dt_s)) * 1000.0)
+        delay = t0 + (n + 1) * dt_s - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    out.put(lags)
+
+
+def machine_lag_ms_p99(seconds: float = 5.0, tick_hz: float = 60.0) -> float | None:
+    """p99 lag of a bare 60 Hz sleep loop in a process of its own, on the machine as it is now.
+
+    On a shared machine the host's scheduling alone can delay a sleeping loop by tens of ms;
+    this is the floor under `tick_lag_ms_p99`, measured in the same run."""
+    ctx = mp.get_context("spawn")
+    out: mp.Queue = ctx.Queue()
+    p = ctx.Process(target=_sleep_loop_lags, args=(seconds, tick_hz, out))
+    p.start()
+    lags = out.get(timeout=seconds + 60)
+    p.join(timeout=10)
+    return _r(percentile(lags, 99))
+
+
 def _lag_hist(base_url: str) -> np.ndarray:
     st = httpx.get(f"{base_url}/api/live/stats?histogram=true", timeout=5).json()
     hists = [np.asarray(s["lag_hist"]) for s in st["shards"] if "lag_hist" in s]
@@ -66,6 +92,7 @@ def _lag_hist(base_url: str) -> np.ndarray:
 
 
 def run_case(n: int, seconds: float, shards: int) -> dict:
+    floor_ms = machine_lag_ms_p99()
     with ServerProcess(shards=shards) as srv:
         ex = Experimenter(srv.base_url)
         tokens = [ex.enrol() for _ in range(n)]
@@ -99,6 +126,7 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
         "input_latency_ms_p50": _r(percentile(lat, 50)),
         "input_latency_ms_p99": _r(percentile(lat, 99)),
         "tick_lag_ms_p99": _r(hist_percentile_ms(lag, 99)),
+        "machine_lag_ms_p99": floor_ms,
         "cpu_percent": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 1),
         "seconds": seconds,
     }

@@ -562,15 +562,15 @@ class Scene:
         behind = z < near
         crossing = behind.any(axis=1)
         ok = ok & ~behind.all(axis=1) & ~(crossing & ~clip)
-        f = p.focal_px
+        f, cx, cy = p.focal_px, p.cx_px, p.cy_px
         inv = 1.0 / np.maximum(z, near)
-        u = p.cx_px + f * cam[:, :, 0] * inv
-        v = p.cy_px + f * cam[:, :, 1] * inv
+        u = cx + f * cam[:, :, 0] * inv
+        v = cy + f * cam[:, :, 1] * inv
         umin, umax, vmin, vmax = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
         off = (umax < 0) | (umin > p.width_px) | (vmax < 0) | (vmin > p.height_px)
         ok &= crossing | ~off
-        order = np.lexsort((sub, -key))
-        order = order[ok[order]]
+        idx = np.flatnonzero(ok)  # sort only what may be drawn (most of the hall is not)
+        order = idx[np.lexsort((sub[idx], -key[idx]))]
         pts = np.empty((*u.shape, 2), dtype=np.int32)  # 4 fractional bits; z >= near
         np.multiply(u, 16.0, out=pts[:, :, 0], casting="unsafe")
         np.multiply(v, 16.0, out=pts[:, :, 1], casting="unsafe")
@@ -585,13 +585,14 @@ class Scene:
                 if clipped.shape[0] < 3:
                     skipped.append(i)
                     continue
-                uv = view.project(clipped)
-                us, vs = uv[:, 0].tolist(), uv[:, 1].tolist()  # a few points: plain floats
+                # A few points: plain floats beat numpy calls.
+                uvl = [[cx + f * x / z, cy + f * y / z] for x, y, z in clipped.tolist()]
+                us, vs = [q[0] for q in uvl], [q[1] for q in uvl]
                 if max(us) < 0 or min(us) > p.width_px or max(vs) < 0 or min(vs) > p.height_px:
                     skipped.append(i)
                     continue
                 # Near-plane vertices project far outside the image: cut to the image.
-                rect = clip_polygon_rect(uv.tolist(), -2.0, -2.0, p.width_px + 2, p.height_px + 2)
+                rect = clip_polygon_rect(uvl, -2.0, -2.0, p.width_px + 2, p.height_px + 2)
                 if len(rect) < 3:
                     skipped.append(i)
                     continue
@@ -603,7 +604,9 @@ class Scene:
             else:
                 fill(img, [poly], colours[i], cv2.LINE_8, 4)
         if skipped:
-            order = order[~np.isin(order, skipped)]
+            keep = np.ones(ok.shape[0], dtype=bool)
+            keep[skipped] = False
+            order = order[keep[order]]
         return order, (umin, vmin, umax, vmax)
 
     def _people(self, view: CameraView, state: WorldState) -> dict[str, np.ndarray | list]:
