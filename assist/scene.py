@@ -15,13 +15,13 @@ decision, so the w2 term and the display hysteresis start from scratch.
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from assist.params import AssistParams, parse_params
+from sim.datafile import parse_json_model
 from sim.state import Command, RobotState, WorldState, frozen_array
 
 
@@ -69,13 +69,7 @@ class Scene(_Strict):
 
 def parse_scene(text: str, source: str = "<scene>") -> Scene:
     """Validate scene JSON; errors name the source and the offending field."""
-    try:
-        return Scene.model_validate(json.loads(text))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: not JSON: {exc}") from exc
-    except ValidationError as exc:
-        fields = ", ".join(".".join(str(p) for p in e["loc"]) for e in exc.errors())
-        raise ValueError(f"{source}: invalid scene ({fields}): {exc}") from exc
+    return parse_json_model(Scene, text, source, "scene")
 
 
 def scene_params(scene: Scene, source: str = "<scene>") -> AssistParams:

@@ -11,12 +11,13 @@ A file looks like (metres, radians; polygons are lists of [x, y] vertices, eithe
 
 from __future__ import annotations
 
-import json
 from functools import cache
 from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.datafile import load_packaged, packaged_names, parse_json_model
 
 LAYOUT_DIR = Path(__file__).parent / "layouts"
 
@@ -83,21 +84,15 @@ class Layout(_Strict):
 
 def list_layouts() -> list[str]:
     """Names of the packaged layouts."""
-    return sorted(p.stem for p in LAYOUT_DIR.glob("*.json"))
+    return packaged_names(LAYOUT_DIR)
 
 
 def parse_layout(text: str, source: str = "<layout>") -> Layout:
     """Validate layout JSON; errors name the file and the offending field."""
-    try:
-        return Layout.model_validate(json.loads(text))
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{source}: invalid layout: {exc}") from exc
+    return parse_json_model(Layout, text, source, "layout")
 
 
 @cache
 def load_layout(name: str) -> Layout:
     """Load a packaged layout by name (`hall-a`, `hall-b`, `open`)."""
-    path = LAYOUT_DIR / f"{name}.json"
-    if not path.is_file():
-        raise ValueError(f"unknown layout {name!r}; known: {', '.join(list_layouts())}")
-    return parse_layout(path.read_text(), str(path))
+    return load_packaged(Layout, LAYOUT_DIR, name, "layout")

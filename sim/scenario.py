@@ -23,7 +23,6 @@ the flow.
 
 from __future__ import annotations
 
-import json
 from functools import cache
 from pathlib import Path
 from typing import Literal
@@ -31,6 +30,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from sim.datafile import load_packaged, packaged_names, parse_json_model
 from sim.geometry import distance_field
 from sim.layout import Layout
 from sim.paths import NoPathError, shortest_path
@@ -122,24 +122,18 @@ class Scenario(_Strict):
 
 def list_scenarios() -> list[str]:
     """Names of the packaged scenarios."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.json"))
+    return packaged_names(SCENARIO_DIR)
 
 
 def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     """Validate scenario JSON; errors name the file and the offending field."""
-    try:
-        return Scenario.model_validate(json.loads(text))
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{source}: invalid scenario: {exc}") from exc
+    return parse_json_model(Scenario, text, source, "scenario")
 
 
 @cache
 def load_scenario(name: str) -> Scenario:
     """Load a packaged scenario by name (`approach`, `crossing`, `random`, `none`)."""
-    path = SCENARIO_DIR / f"{name}.json"
-    if not path.is_file():
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(list_scenarios())}")
-    return parse_scenario(path.read_text(), str(path))
+    return load_packaged(Scenario, SCENARIO_DIR, name, "scenario")
 
 
 class _Frame:
