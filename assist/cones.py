@@ -269,11 +269,13 @@ def cone_edges(cones: ConeSet, tier: str = "personal") -> tuple[np.ndarray, np.n
     """
     radius = cones.radius_personal_m if tier == "personal" else cones.radius_intimate_m
     p = cones.rel_pos_m
-    dist = np.maximum(np.sqrt(np.einsum("ij,ij->i", p, p)), _EPS)
-    half = np.arcsin(np.clip(radius / dist, 0.0, 1.0))
-    base = np.arctan2(p[:, 1], p[:, 0])
-    left = np.column_stack([np.cos(base + half), np.sin(base + half)])
-    right = np.column_stack([np.cos(base - half), np.sin(base - half)])
+    dist = np.maximum(np.sqrt(p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1]), _EPS)
+    # rotate the unit direction to p by +-half, sin(half) = R / |p| (clipped: a half plane)
+    sin_h = np.minimum(radius / dist, 1.0)
+    cos_h = np.sqrt(1.0 - sin_h * sin_h)
+    ux, uy = p[:, 0] / dist, p[:, 1] / dist
+    left = np.column_stack([ux * cos_h - uy * sin_h, ux * sin_h + uy * cos_h])
+    right = np.column_stack([ux * cos_h + uy * sin_h, -ux * sin_h + uy * cos_h])
     return left, right
 
 

@@ -85,23 +85,38 @@ def connected_groups(related: np.ndarray) -> list[np.ndarray]:
     return [np.array(m, dtype=np.intp) for m in roots.values() if len(m) >= 2]
 
 
+def disc_layout(
+    members: list[np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(member indices concatenated, their group label, each group's first row, sizes)."""
+    sizes = np.array([m.shape[0] for m in members], dtype=np.intp)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.intp)
+    label = np.repeat(np.arange(len(members)), sizes)
+    return np.concatenate(members), label, starts, sizes.astype(np.float64)
+
+
 def group_discs(
-    members: list[np.ndarray], pos_m: np.ndarray, vel_mps: np.ndarray, radius_m: np.ndarray
+    members: list[np.ndarray],
+    pos_m: np.ndarray,
+    vel_mps: np.ndarray,
+    radius_m: np.ndarray,
+    layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> GroupDiscs:
-    """Enclosing discs (centroid, farthest member edge) moving with the mean velocity."""
+    """Enclosing discs (centroid, farthest member edge) moving with the mean velocity.
+
+    `layout` is `disc_layout(members)`, if already known (it changes only with the
+    memberships)."""
     g = len(members)
     if g == 0:
         z = np.zeros((0, 2))
         return GroupDiscs((), z, np.zeros(0), z.copy())
-    idx = np.concatenate(members)
-    label = np.repeat(np.arange(g), [m.shape[0] for m in members])
-    count = np.bincount(label, minlength=g).astype(np.float64)
-    centre = np.column_stack([np.bincount(label, pos_m[idx, k], g) / count for k in range(2)])
-    vel = np.column_stack([np.bincount(label, vel_mps[idx, k], g) / count for k in range(2)])
-    reach = np.hypot(*(pos_m[idx] - centre[label]).T) + radius_m[idx]
-    rad = np.zeros(g)
-    np.maximum.at(rad, label, reach)
-    return GroupDiscs(tuple(members), centre, rad, vel)
+    idx, label, starts, count = layout if layout is not None else disc_layout(members)
+    p = pos_m[idx]
+    centre = np.add.reduceat(p, starts, axis=0) / count[:, None]
+    vel = np.add.reduceat(vel_mps[idx], starts, axis=0) / count[:, None]
+    d = p - centre[label]
+    reach = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + radius_m[idx]
+    return GroupDiscs(tuple(members), centre, np.maximum.reduceat(reach, starts), vel)
 
 
 _NO_GROUPS = GroupDiscs((), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)))
@@ -124,6 +139,7 @@ class GroupTracker:
         self._score = np.zeros((0, 0))
         self._t_s: float | None = None
         self._members: list[np.ndarray] | None = None
+        self._layout: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget every relation (a new trial)."""
@@ -141,7 +157,7 @@ class GroupTracker:
             return None
         if not self._members:
             return _NO_GROUPS
-        return group_discs(self._members, pos_m, vel_mps, radius_m)
+        return group_discs(self._members, pos_m, vel_mps, radius_m, self._layout)
 
     def update(
         self,
@@ -175,4 +191,5 @@ class GroupTracker:
         self._score = score
         self._t_s = t_s
         self._members = connected_groups(score >= 0.5)
-        return group_discs(self._members, pos_m, vel_mps, radius_m)
+        self._layout = disc_layout(self._members) if self._members else None
+        return group_discs(self._members, pos_m, vel_mps, radius_m, self._layout)

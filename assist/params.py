@@ -92,12 +92,13 @@ class AssistParams(BaseModel):
         0.45, gt=0, description="Intimate-space clearance, edge to edge (Hall 1966, DESIGN)."
     )
     intimate_buffer_m: float = Field(
-        0.25,
+        0.45,
         ge=0,
         description="Added to the intimate cones' clearance (not to the measured band): "
-        "the pedestrians' motion is predicted as straight, but they swerve, and whoever "
-        "walks into a robot that kept exactly 0.45 m enters its intimate space (tuned: "
-        "0.25 m cut intimate entries per closed-loop trial from 6.0 to 2.9).",
+        "pedestrians are predicted to walk straight, but they swerve, so a robot that keeps "
+        "exactly 0.45 m from their predicted paths is still walked into (tuned on 2 seeds: "
+        "0 -> 0.25 -> 0.45 m took intimate entries per closed-loop trial from about 5 to "
+        "3.3 and 2.0, at the price of more waiting).",
     )
     personal_tier_slack: float = Field(
         math.inf,

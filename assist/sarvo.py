@@ -325,8 +325,9 @@ class Assistant:
         # (3) cones of pedestrians and groups, seen from the control point
         d = p.control_point_offset_m
         origin = np.array([r.x_m + d * np.cos(th), r.y_m + d * np.sin(th)])
-        ax, ay = self.velocity_map.world(r.v_mps, r.omega_radps, th)
-        robot_vel = np.array([float(ax), float(ay)])
+        c_th, s_th = math.cos(th), math.sin(th)
+        alx, aly = self.velocity_map.local_scalar(r.v_mps, r.omega_radps)
+        robot_vel = np.array([alx * c_th - aly * s_th, alx * s_th + aly * c_th])
         groups = self._update_groups(state)
         self.last_groups = groups
         regions = np.flatnonzero(groups.radius_m <= p.group_max_radius_m)
@@ -360,7 +361,8 @@ class Assistant:
         unsafe_p, unsafe_i, ttc = cn.evaluate(vx, vy, active)
 
         # (5) objective, paper eq. 2
-        vpx, vpy = to_world(lx[-3], ly[-3], th)
+        vpx = lx[-3] * c_th - ly[-3] * s_th
+        vpy = lx[-3] * s_th + ly[-3] * c_th
         goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
         if self._stalled(state, u):
             # deadlock escape: head back onto the goal path (v_goal towards the path point
