@@ -11,7 +11,7 @@ import pytest
 import websockets
 from sqlalchemy import create_engine, select
 
-from server.db.models import Event, Participant, Sample, Trial
+from server.db.models import Event, LiveServer, Participant, Sample, Trial
 from server.live.loadtest import (
     Experimenter,
     HeadlessSession,
@@ -291,3 +291,18 @@ def test_a_second_page_takes_over_and_the_first_is_closed(server, hall_token):
         return code
 
     assert asyncio.run(go()) == 4409
+
+
+def test_a_server_registers_while_it_runs_and_leaves_on_a_clean_stop(tmp_path):
+    srv = ServerProcess(database_url=f"sqlite:///{tmp_path / 'reg.db'}", shards=1)
+    srv.start()
+    eng = create_engine(srv.database_url)
+    try:
+        with eng.connect() as c:
+            urls = [r.url for r in c.execute(select(LiveServer))]
+        assert urls == [srv.base_url]
+    finally:
+        srv.stop()
+    with eng.connect() as c:
+        assert c.execute(select(LiveServer)).all() == []
+    eng.dispose()

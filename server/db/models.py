@@ -152,6 +152,8 @@ class Trial(Base):
     started_at: Mapped[datetime | None]
     ended_at: Mapped[datetime | None]
     metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON)
+    runner: Mapped[str | None] = mapped_column(String(32))
+    """The `LiveServer.id` of the server that ran it (None: before servers registered)."""
 
     participant: Mapped[Participant] = relationship(
         back_populates="trials", foreign_keys=[participant_id]
@@ -278,6 +280,22 @@ class InterviewNote(Base):
     author_id: Mapped[int | None] = mapped_column(ForeignKey("experimenter_user.id"))
     text: Mapped[str] = mapped_column(Text)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class LiveServer(Base):
+    """A running `socnav serve` that runs live trials, one row per server process.
+
+    Several machines can serve one study against one PostgreSQL; each registers here at start,
+    refreshes `heartbeat_at` while it runs and deletes its row when it stops. A running trial
+    whose runner is gone (no row, a stale heartbeat, or a predecessor at the same URL) is
+    interrupted and offered again; the trials of live servers are left alone."""
+
+    __tablename__ = "live_server"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    url: Mapped[str] = mapped_column(String(255), index=True)
+    started_at: Mapped[datetime] = mapped_column(default=utcnow)
+    heartbeat_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class AuditLog(Base):

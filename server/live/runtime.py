@@ -21,6 +21,7 @@ import logging
 import multiprocessing as mp
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -94,6 +95,9 @@ class Monitor:
         self.in_flight[view] = max(0, self.in_flight[view] - 1)
 
 
+HEARTBEAT_S = 10.0
+"""Seconds between refreshes of this server's live_server row (stale after
+server.study.service.LIVE_SERVER_STALE_S)."""
 MONITOR_WINDOW = 2
 CLOSE_REPLACED = 4409
 """Close code for a page replaced by a newer connection of the same participant."""
@@ -135,6 +139,7 @@ class LiveRuntime:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._next_sid = 0
         self._tasks: set[asyncio.Task] = set()
+        self._beat: asyncio.Task | None = None
 
     def _spawn(self, coro) -> None:
         """Run a coroutine in the background, keeping a reference until it ends."""
@@ -150,11 +155,16 @@ class LiveRuntime:
         upgrade(settings.database_url)
         engine = make_engine(settings.database_url)
         sessionmaker = make_sessionmaker(engine)
-        return cls(settings, DbTrialStore(engine, sessionmaker), sessionmaker, engine)
+        store = DbTrialStore(engine, sessionmaker, runner=uuid.uuid4().hex)
+        return cls(settings, store, sessionmaker, engine)
 
     # -- process lifecycle -------------------------------------------------------------------
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
+        if self.store.runner is not None:
+            s = self.settings
+            self.store.register_server(s.public_url or f"http://{s.host}:{s.port}")
+            self._beat = asyncio.ensure_future(self._heartbeat())
         recovered = self.store.recover_interrupted()
         if recovered:
             log.warning(
@@ -174,7 +184,22 @@ class LiveRuntime:
             self.shards.append(shard)
             shard.start_reader(self._loop, self._route)
 
+    async def _heartbeat(self) -> None:
+        """Tell other servers on the database that this one is alive; interrupt (and offer
+        again) the trials of servers that are gone."""
+        while True:
+            await asyncio.sleep(HEARTBEAT_S)
+            try:
+                if n := await asyncio.to_thread(self.store.heartbeat):
+                    log.warning("marked %d trials of a stopped server interrupted", n)
+            except Exception:  # the database is away for a moment: try again next beat
+                log.exception("live server heartbeat failed")
+
     async def stop(self) -> None:
+        if self._beat is not None:
+            self._beat.cancel()
+        if self.store.runner is not None:
+            await asyncio.to_thread(self.store.unregister_server)
         for sess in list(self.sessions.values()):
             for box in (sess.browser, sess.device):
                 if box is not None:

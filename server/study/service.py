@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import secrets
 from dataclasses import dataclass, field
+from datetime import timedelta
 from functools import lru_cache
 from typing import Any
 from uuid import uuid4
@@ -20,6 +21,7 @@ from sqlalchemy.orm import Session
 
 from server.db.engine import lock_for_write
 from server.db.models import (
+    LiveServer,
     Participant,
     ParticipantBreak,
     QuestionnaireAnswer,
@@ -479,8 +481,8 @@ def current_trial(session: Session, token: str) -> TrialSpec | None:
     return trial_spec(t, st.config)
 
 
-def start_trial(session: Session, uid: str) -> Trial:
-    """pending -> running (idempotent when already running)."""
+def start_trial(session: Session, uid: str, runner: str | None = None) -> Trial:
+    """pending -> running (idempotent when already running); `runner` is the LiveServer id."""
     lock_for_write(session)
     t = trial_by_uid(session, uid, for_update=True)
     if t is None:
@@ -499,6 +501,7 @@ def start_trial(session: Session, uid: str) -> Trial:
         raise conflict(("uid",), "the participant is on a break")
     t.status = "running"
     t.started_at = utcnow()
+    t.runner = runner
     return t
 
 
@@ -572,6 +575,25 @@ def invalidate_trial(session: Session, uid: str, reason: str) -> Trial:
 
 def running_trials(session: Session) -> list[Trial]:
     return list(session.scalars(select(Trial).where(Trial.status == "running")))
+
+
+LIVE_SERVER_STALE_S = 30.0
+"""A live server whose heartbeat is older than this is gone (servers beat every 10 s)."""
+
+
+def orphaned_trials(
+    session: Session, me: str | None = None, my_url: str | None = None
+) -> list[Trial]:
+    """Running trials whose server is gone: no runner recorded, no row for it, a heartbeat older
+    than LIVE_SERVER_STALE_S, or an earlier server at `my_url` (this machine, restarted).
+    The trials of `me` and of other live servers are not orphaned."""
+    cutoff = utcnow() - timedelta(seconds=LIVE_SERVER_STALE_S)
+    alive = {
+        row.id
+        for row in session.scalars(select(LiveServer).where(LiveServer.heartbeat_at >= cutoff))
+        if row.id == me or my_url is None or row.url != my_url
+    }
+    return [t for t in running_trials(session) if t.runner is None or t.runner not in alive]
 
 
 def block_order_of(p: Participant) -> list[str]:

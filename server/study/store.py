@@ -14,16 +14,17 @@ import hashlib
 import json
 import math
 import threading
+from datetime import timedelta
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Engine, select
+from sqlalchemy import Engine, delete, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.engine import make_sessionmaker
-from server.db.models import Event, Sample, Trial
+from server.db.models import Event, LiveServer, Sample, Trial, utcnow
 from server.live.seam import TickSample, TrialEvent, TrialSpec
 from server.study import service
 from server.study.jsonsafe import json_safe
@@ -79,9 +80,17 @@ def event_key(e: TrialEvent) -> str:
 class DbTrialStore:
     """TrialStore on SQLAlchemy: `DbTrialStore(engine)` or `DbTrialStore(engine, sessionmaker)`."""
 
-    def __init__(self, engine: Engine, sessions: sessionmaker[Session] | None = None) -> None:
+    def __init__(
+        self,
+        engine: Engine,
+        sessions: sessionmaker[Session] | None = None,
+        runner: str | None = None,
+    ) -> None:
         self.engine = engine
         self.sessions = sessions or make_sessionmaker(engine)
+        self.runner = runner
+        """This server's `LiveServer.id`, recorded on the trials it starts (None: unregistered)."""
+        self.url: str | None = None
         self._ids: dict[str, int] = {}
         self._lock = threading.Lock()
 
@@ -99,7 +108,7 @@ class DbTrialStore:
 
     def start_trial_sync(self, uid: str) -> None:
         with self.sessions() as s:
-            service.start_trial(s, uid)
+            service.start_trial(s, uid, self.runner)
             s.commit()
 
     def finish_trial_sync(self, uid: str, metrics: dict[str, Any]) -> None:
@@ -113,13 +122,45 @@ class DbTrialStore:
             s.commit()
 
     def recover_interrupted(self, reason: str = "server restarted") -> int:
-        """Mark every running trial interrupted (startup after a crash); how many were."""
+        """Mark interrupted every running trial whose server is gone (at startup, after a crash,
+        and on every heartbeat); how many were. Trials of other live servers are left alone."""
         with self.sessions() as s:
-            uids = [t.uid for t in service.running_trials(s)]
+            uids = [t.uid for t in service.orphaned_trials(s, self.runner, self.url)]
             for uid in uids:
                 service.interrupt_trial(s, uid, reason)
             s.commit()
             return len(uids)
+
+    # ---- this server's registration (several machines against one database)
+
+    def register_server(self, url: str) -> None:
+        """Enter this server (`runner`) in live_server; earlier servers at `url` count as gone."""
+        assert self.runner is not None, "register_server needs DbTrialStore(..., runner=id)"
+        self.url = url
+        with self.sessions() as s:
+            s.add(LiveServer(id=self.runner, url=url))
+            s.commit()
+
+    def heartbeat(self) -> int:
+        """Say this server is alive, forget servers long gone, and interrupt the trials of gone
+        ones (a machine that crashed and never came back); how many were interrupted."""
+        with self.sessions() as s:
+            now = utcnow()
+            row = s.get(LiveServer, self.runner)
+            if row is None:  # removed by someone: enter it again
+                s.add(LiveServer(id=self.runner, url=self.url or "", heartbeat_at=now))
+            else:
+                row.heartbeat_at = now
+            old = now - timedelta(days=1)
+            s.execute(delete(LiveServer).where(LiveServer.heartbeat_at < old))
+            s.commit()
+        return self.recover_interrupted("its server stopped")
+
+    def unregister_server(self) -> None:
+        """Remove this server's row (a clean stop): its running trials are orphaned now."""
+        with self.sessions() as s:
+            s.execute(delete(LiveServer).where(LiveServer.id == self.runner))
+            s.commit()
 
     # ---- the seam (async)
 
