@@ -108,6 +108,22 @@ def test_compliance_blends_own_command_and_suggestion():
     assert half.omega_radps == pytest.approx((own.omega_radps + full.omega_radps) / 2)
 
 
+def test_a_stuck_operator_backs_up_then_takes_the_lead_over_the_guidance():
+    hall = load_layout("open")
+    p = OperatorParams(noise_v=0, noise_omega=0, compliance=0.6, reaction_s=0.0)
+    op = Operator(hall, p)
+    cue = dict(guidance_visible=True, v_opt=(0.0, -1.0))  # "stop and turn right", forever
+    omegas = {}
+    for i in range(0, 130):  # the robot never moves: 13 s at the start pose
+        t = i / 10
+        op.perceive(_obs(t_s=t, **cue), Command())
+        omegas[round(t, 1)] = op.command(t, "path").omega_radps
+    assert omegas[1.0] == pytest.approx(-0.6)  # following the guidance at first
+    assert op.recoveries == 1  # no progress for stuck_s: backed up once
+    assert not op.overriding(2.0) and op.overriding(8.0) and not op.overriding(p.stuck_s + 7.0)
+    assert abs(omegas[8.0]) < 0.05  # its own plan (straight at the goal), guidance ignored
+
+
 def test_reaction_delay_hides_a_cue_that_is_too_fresh():
     op = Operator(load_layout("open"), OperatorParams(reaction_s=0.3))
     op.perceive(_obs(t_s=0.0), Command(0.5, 0.0))

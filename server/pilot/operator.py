@@ -62,6 +62,9 @@ class OperatorParams:
     """Replan from the current pose when this far off the planned path."""
     stuck_s: float = 6.0
     """No 0.3 m of progress towards the goal for this long: back up briefly, then replan."""
+    override_s: float = 5.0
+    """After backing up, drive on its own plan for this long (sim s), ignoring the guidance
+    and holding the handle firmly: a person stuck with the assistant takes the lead."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.compliance <= 1.0:
@@ -151,6 +154,8 @@ class Operator:
         self._best_m = math.inf
         self._best_t = 0.0
         self._backup_until = -math.inf
+        self._override = (-math.inf, -math.inf)
+        """The sim-time window [from, until) in which it takes the lead."""
         self._plan_after_backup = False
 
     # -- perception ------------------------------------------------------------------------
@@ -196,6 +201,7 @@ class Operator:
             self._best_m, self._best_t = dist, now_s
         elif now_s - self._best_t > self.p.stuck_s:
             self._backup_until = now_s + 1.0
+            self._override = (now_s, self._backup_until + self.p.override_s)
             self._best_m, self._best_t = dist, now_s + 1.0
             self._plan_after_backup = True
             self.recoveries += 1
@@ -244,10 +250,14 @@ class Operator:
             v = u.v_mps - dv * lim.v_max_mps
         return self._clamp(v, w)
 
+    def overriding(self, now_s: float) -> bool:
+        """Whether it is taking the lead after being stuck (see `OperatorParams.override_s`)."""
+        return self._override[0] <= now_s < self._override[1]
+
     def command(self, now_s: float, cue: Cue | None = None) -> Command:
         """This instant's command: its own, blended with what the visual cue suggests."""
         own = self.own_command(now_s)
-        sug = self.suggestion(now_s, cue)
+        sug = None if self.overriding(now_s) else self.suggestion(now_s, cue)
         if sug is None:
             return own
         c = self.p.compliance

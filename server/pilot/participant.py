@@ -98,6 +98,10 @@ class _PilotHand:
         return False  # trials are started from the page (`start`)
 
 
+FIRM_COMPLIANCE = 0.1
+"""The hand's compliance while the operator takes the lead (`Operator.overriding`)."""
+
+
 class _Bridge:
     """An in-process `socnav-bridge --device sim` whose hand the operator model moves."""
 
@@ -119,22 +123,25 @@ class _Bridge:
         self.runner = BridgeRunner(opts, device=self.device)
         self.stop_event = asyncio.Event()
         self.task: asyncio.Task | None = None
-        self._tuned = False
+        self._tuned: tuple[bool, bool] = (False, False)
+        """(tuned to the device's force law, firm)."""
 
     def start(self) -> None:
         self.runner.start()
         self.task = asyncio.create_task(self.runner.serve(self.stop_event, None))
 
-    def steer(self, cmd: Command) -> None:
-        """Move the hand's target to the stick position of `cmd` (inverse rate mapping)."""
+    def steer(self, cmd: Command, firm: bool = False) -> None:
+        """Move the hand's target to the stick position of `cmd` (inverse rate mapping);
+        `firm`: hold the handle against the guidance force (compliance FIRM_COMPLIANCE)."""
         from bridge.mapping import MappingParams, command_to_axes
 
         _, _, config, received, _, _ = self.runner.box.snapshot()
-        if received and not self._tuned:
+        if received and self._tuned != (True, firm):
             kp_n = config.kp_v_n_per_mps * config.v_max_mps
-            k = hand_stiffness_npm(self.compliance, kp_n, self.params.workspace_m)
+            c = FIRM_COMPLIANCE if firm else self.compliance
+            k = hand_stiffness_npm(c, kp_n, self.params.workspace_m)
             self.device.p = dataclasses.replace(self.params, hand_stiffness_npm=k)
-            self._tuned = True
+            self._tuned = (True, firm)
         self.hand.axes = command_to_axes(cmd.v_mps, cmd.omega_radps, MappingParams(), config)
 
     @property
@@ -385,7 +392,7 @@ class SimParticipant:
     async def _steer(self, op: Operator, cmd: Command) -> None:
         self._last_cmd = cmd
         if self._bridge is not None:
-            self._bridge.steer(cmd)
+            self._bridge.steer(cmd, firm=op.overriding(self._now_sim()))
             return
         x, y = op.axes(cmd)
         self._seq += 1
