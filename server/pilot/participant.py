@@ -123,8 +123,8 @@ class _Bridge:
         self.runner = BridgeRunner(opts, device=self.device)
         self.stop_event = asyncio.Event()
         self.task: asyncio.Task | None = None
-        self._tuned: tuple[bool, bool] = (False, False)
-        """(tuned to the device's force law, firm)."""
+        self._firm: bool | None = None
+        """The hand's stiffness setting: None until tuned to the server's force law."""
 
     def start(self) -> None:
         self.runner.start()
@@ -136,12 +136,12 @@ class _Bridge:
         from bridge.mapping import MappingParams, command_to_axes
 
         _, _, config, received, _, _ = self.runner.box.snapshot()
-        if received and self._tuned != (True, firm):
+        if received and self._firm != firm:
             kp_n = config.kp_v_n_per_mps * config.v_max_mps
             c = FIRM_COMPLIANCE if firm else self.compliance
             k = hand_stiffness_npm(c, kp_n, self.params.workspace_m)
             self.device.p = dataclasses.replace(self.params, hand_stiffness_npm=k)
-            self._tuned = (True, firm)
+            self._firm = firm
         self.hand.axes = command_to_axes(cmd.v_mps, cmd.omega_radps, MappingParams(), config)
 
     @property

@@ -74,6 +74,12 @@ class CameraView:
             axis=1,
         )
 
+    def project_few(self, cam: list[list[float]]) -> list[list[float]]:
+        """`project` for a few points as plain lists (a clipped polygon): no numpy calls."""
+        p = self.params
+        f, cx, cy = p.focal_px, p.cx_px, p.cy_px
+        return [[cx + f * x / z, cy + f * y / z] for x, y, z in cam]
+
     def project_world(self, pts_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) -> (pixels (N, 2), in_front (N,) bool: beyond the near plane).
 

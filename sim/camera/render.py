@@ -562,10 +562,10 @@ class Scene:
         behind = z < near
         crossing = behind.any(axis=1)
         ok = ok & ~behind.all(axis=1) & ~(crossing & ~clip)
-        f, cx, cy = p.focal_px, p.cx_px, p.cy_px
+        f = p.focal_px
         inv = 1.0 / np.maximum(z, near)
-        u = cx + f * cam[:, :, 0] * inv
-        v = cy + f * cam[:, :, 1] * inv
+        u = p.cx_px + f * cam[:, :, 0] * inv
+        v = p.cy_px + f * cam[:, :, 1] * inv
         umin, umax, vmin, vmax = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
         off = (umax < 0) | (umin > p.width_px) | (vmax < 0) | (vmin > p.height_px)
         ok &= crossing | ~off
@@ -585,8 +585,7 @@ class Scene:
                 if clipped.shape[0] < 3:
                     skipped.append(i)
                     continue
-                # A few points: plain floats beat numpy calls.
-                uvl = [[cx + f * x / z, cy + f * y / z] for x, y, z in clipped.tolist()]
+                uvl = view.project_few(clipped.tolist())
                 us, vs = [q[0] for q in uvl], [q[1] for q in uvl]
                 if max(us) < 0 or min(us) > p.width_px or max(vs) < 0 or min(vs) > p.height_px:
                     skipped.append(i)
