@@ -36,6 +36,10 @@ def test_jpeg_round_trip_quality_and_size(frame: np.ndarray) -> None:
     # 4:2:0: cv2 decodes it to the same picture.
     cv_back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     assert np.abs(cv_back.astype(int) - back.astype(int)).mean() < 2
+    # the fast decode (the stream bench's clients) gives nearly the same picture
+    fast = decode_jpeg(data, fast=True)
+    assert fast.shape == frame.shape
+    assert np.abs(fast.astype(int) - back.astype(int)).mean() < 2
 
 
 def test_jpeg_rejects_bad_input(frame: np.ndarray) -> None:

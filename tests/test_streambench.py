@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from server.live.streambench import machine_lag_ms_p99, run_stream_bench
+from server.live.streambench import machine_lag_ms_p99, machine_share_percent, run_stream_bench
 
 KEYS = {
     "sessions",
@@ -13,7 +13,15 @@ KEYS = {
     "tick_lag_ms_p99",
     "machine_lag_ms_p99",
     "cpu_percent",
+    "machine_busy_percent",
+    "machine_steal_percent",
 }
+
+
+def test_machine_share_is_busy_and_steal_of_all_jiffies():
+    # (total, busy, steal) jiffies: 1000 passed, 300 ours, 450 taken by the host
+    assert machine_share_percent((5000, 2000, 100), (6000, 2300, 550)) == (30.0, 45.0)
+    assert machine_share_percent((5, 1, 0), (5, 1, 0)) == (0.0, 0.0)
 
 
 def test_the_machine_floor_is_a_lag_in_ms():
@@ -29,3 +37,6 @@ def test_one_short_case_reports_every_key_with_frames_delivered():
     assert case["fps_min"] > 5  # a functional check; rates are the benchmark's business
     assert case["input_latency_ms_p50"] is not None and case["input_latency_ms_p50"] > 0
     assert 0 < case["cpu_percent"] < 100 * (out["cores"] or 1)
+    # the whole machine was at least as busy as the server's share of it
+    assert case["machine_busy_percent"] >= 0.5 * case["cpu_percent"] / (out["cores"] or 1)
+    assert 0 <= case["machine_steal_percent"] <= 100

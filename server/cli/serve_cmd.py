@@ -64,7 +64,9 @@ def bench_stream(
     Each session is a real websocket client in its own process: it decodes every frame, acks
     it and sends commands at 30 Hz. Prints {"cases": [...]} with fps_min, frame_age_ms_p99,
     input_latency_ms_p50/p99, tick_lag_ms_p99 (and machine_lag_ms_p99: a bare 60 Hz sleep
-    loop on the idle machine just before, the floor under it) and the server's cpu_percent.
+    loop on the idle machine just before, the floor under it), the server's cpu_percent, and
+    the machine's machine_busy_percent and machine_steal_percent (of all cores; steal is CPU
+    the hypervisor gave to someone else).
     """
     from server.live.streambench import run_stream_bench
 

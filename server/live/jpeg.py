@@ -40,9 +40,13 @@ def encode_jpeg(frame_bgr: np.ndarray, quality: int = DEFAULT_QUALITY) -> bytes:
     return simplejpeg.encode_jpeg(img, quality, "BGR", SUBSAMPLING, fastdct=True)
 
 
-def decode_jpeg(data: bytes) -> np.ndarray:
-    """Decode JPEG bytes to a BGR uint8 image (for tests and tools)."""
-    return simplejpeg.decode_jpeg(data, "BGR")
+def decode_jpeg(data: bytes, fast: bool = False) -> np.ndarray:
+    """Decode JPEG bytes to a BGR uint8 image (for tests and tools).
+
+    `fast` uses libjpeg-turbo's fast integer IDCT and plain chroma upsampling, as browsers'
+    decoders may: about 1.4 instead of 1.7 ms for a 960x540 frame here, pixels within a few
+    levels of the accurate decode. The stream bench's clients decode that way."""
+    return simplejpeg.decode_jpeg(data, "BGR", fastdct=fast, fastupsample=fast)
 
 
 def _cv2_encode(frame: np.ndarray, quality: int) -> bytes:

@@ -233,7 +233,7 @@ class HeadlessSession:
                         continue
                     seq, _sim_t, sent_s, cmd_seq = unpack_frame_header(msg)
                     if self.decode:
-                        decode_jpeg(msg[28:])
+                        decode_jpeg(msg[28:], fast=True)
                     now_wall, now = time.time(), time.monotonic()
                     st = self.stats
                     st.frames += 1

@@ -3,6 +3,10 @@
 The server runs as its own process tree (web process + shards); every client runs in a
 process of its own so that decoding frames does not share a GIL with the other clients.
 CPU is read from /proc for the server's process tree (percent of one core, so 2 cores = 200).
+The machine as a whole is read from /proc/stat over the same window: how busy it was (server,
+clients and anything else) and how much of it the hypervisor took (steal: time our virtual
+CPUs wanted to run but the host ran someone else), so that a case can be read against the
+CPU the machine really had.
 """
 
 from __future__ import annotations
@@ -42,6 +46,26 @@ def _tree_cpu_s(pid: int) -> float:
             continue
         total += (int(fields[11]) + int(fields[12])) / CLK_TCK
     return total
+
+
+def _machine_ticks() -> tuple[int, int, int]:
+    """(total, busy, steal) jiffies of all CPUs since boot, from /proc/stat's first line.
+
+    busy = user + nice + system + irq + softirq (the guest's own work); steal is separate."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = f
+    return sum(f), user + nice + system + irq + softirq, steal
+
+
+def machine_share_percent(
+    before: tuple[int, int, int], after: tuple[int, int, int]
+) -> tuple[float, float]:
+    """(busy, steal) as percent of the machine (all cores = 100) between two readings."""
+    total = max(1, after[0] - before[0])
+    return (
+        round(100.0 * (after[1] - before[1]) / total, 1),
+        round(100.0 * (after[2] - before[2]) / total, 1),
+    )
 
 
 def _client(base_url: str, token: str, seconds: float, out: mp.Queue) -> None:
@@ -108,15 +132,16 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
             p.start()
         time.sleep(3.0)  # clients connect, trials load, streams settle
         hist0 = _lag_hist(srv.base_url)
-        cpu0, t0 = _tree_cpu_s(srv.proc.pid), time.monotonic()
+        cpu0, t0, m0 = _tree_cpu_s(srv.proc.pid), time.monotonic(), _machine_ticks()
         results = [out.get(timeout=seconds + 120) for _ in procs]
-        cpu1, t1 = _tree_cpu_s(srv.proc.pid), time.monotonic()
+        cpu1, t1, m1 = _tree_cpu_s(srv.proc.pid), time.monotonic(), _machine_ticks()
         hist1 = _lag_hist(srv.base_url)
         for p in procs:
             p.join(timeout=10)
     ages = [a for r in results for a in r["frame_age_ms"]]
     lat = [a for r in results for a in r["input_latency_ms"]]
     lag = hist1 - hist0 if hist1.shape == hist0.shape else hist1
+    busy, steal = machine_share_percent(m0, m1)
     return {
         "sessions": n,
         "fps_min": round(min(r["fps"] for r in results), 2),
@@ -128,6 +153,8 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
         "tick_lag_ms_p99": _r(hist_percentile_ms(lag, 99)),
         "machine_lag_ms_p99": floor_ms,
         "cpu_percent": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 1),
+        "machine_busy_percent": busy,
+        "machine_steal_percent": steal,
         "seconds": seconds,
     }
 
