@@ -172,6 +172,9 @@ def test_dashboard_end_to_end(tmp_path):
         expect(monitor.locator("[data-field=clock]")).not_to_have_text("–")
         expect(monitor.locator("[data-field=trial]")).to_contain_text("learning 1/12")
         expect(session_row).to_contain_text("connected")
+        # the server's load: one session, its tick lag over the last second
+        expect(page.locator("#server-load")).to_contain_text("1 live session on")
+        expect(page.locator("#server-load")).to_contain_text(re.compile(r"tick lag p99 [\d.]+ ms"))
         page.wait_for_timeout(1500)
         page.screenshot(path=shots / "04_live.png", full_page=True)
         monitor.get_by_role("button", name="Stop watching").click()

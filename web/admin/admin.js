@@ -576,11 +576,14 @@ async function participantView(id) {
 
 // ---------------------------------------------------------------- live monitor
 
+const LAG_WARN_MS = 5; // the live session's tick-lag budget (issue: tick_lag_ms_p99 <= 5)
+
 async function liveView() {
   const nav = navSeq;
   const watching = new Map();
   const list = h("div", { id: "live-sessions", "aria-live": "polite" });
   const monitors = h("div", { id: "monitors" });
+  const load = h("p", { id: "server-load", class: "hint", "aria-live": "polite" });
   let stopped = false;
 
   function watch(s) {
@@ -590,7 +593,30 @@ async function liveView() {
     monitors.prepend(mon.el);
   }
 
+  async function refreshLoad() {
+    let st;
+    try {
+      st = await api("GET", "/api/live/stats");
+    } catch {
+      load.replaceChildren();
+      return;
+    }
+    const lags = st.shards.map((s) => s.tick_lag_ms_p99).filter((v) => typeof v === "number");
+    const lag = lags.length ? Math.max(...lags) : null;
+    const text = `Server: ${st.sessions} live session${st.sessions === 1 ? "" : "s"} on ${st.shards.length} worker process${st.shards.length === 1 ? "" : "es"}; tick lag p99 ${lag === null ? "–" : `${num(lag, 1)} ms`} over the last second.`;
+    if (lag !== null && lag > LAG_WARN_MS && st.sessions > 0) {
+      load.className = "flash error";
+      load.replaceChildren(
+        `${text} Ticks start more than ${LAG_WARN_MS} ms late: this machine is overloaded. Participants see dropped frames and slow responses, and the simulation runs slower than real time. The README's "Capacity" section says how many participants a machine holds; run more machines against one PostgreSQL for more.`,
+      );
+    } else {
+      load.className = "hint";
+      load.replaceChildren(text);
+    }
+  }
+
   async function refresh() {
+    refreshLoad();
     let sessions;
     try {
       sessions = await api("GET", "/api/admin/live/sessions");
@@ -655,7 +681,7 @@ async function liveView() {
   }
 
   if (nav !== navSeq) return; // a newer page was opened meanwhile
-  page("Live monitor", h("p", { class: "hint" }, "Every session with a connected participant. Watch one to see the participant's camera, the top-down view and the live measures."), list, monitors);
+  page("Live monitor", h("p", { class: "hint" }, "Every session with a connected participant. Watch one to see the participant's camera, the top-down view and the live measures."), load, list, monitors);
   await refresh();
   const timer = setInterval(() => !stopped && refresh(), 2000);
   cleanup.push(() => {
