@@ -140,46 +140,33 @@ def reachable(cones: ConeSet, max_speed_mps: float) -> np.ndarray:
     return dist - cones.radius_personal_m < cones.horizon_s * (max_speed_mps + apex_speed)
 
 
-def _pair_terms(
-    vx: np.ndarray, vy: np.ndarray, cones: ConeSet, apex: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(a, b, pp): |u|^2 and u . p as (M, C) arrays, |p|^2 as (M, 1), with u = v - apex.
-
-    Obstacles are rows and candidates columns, so numpy's inner loops run over the long axis;
-    expanded as |v|^2 - 2 v.apex + |apex|^2 and v.p - apex.p."""
-    rel = cones.rel_pos_m
-    if apex is None:
-        apex = cones.apex_mps
-    b = np.multiply.outer(rel[:, 0], vx)
-    b += np.multiply.outer(rel[:, 1], vy)
-    b -= (apex[:, 0] * rel[:, 0] + apex[:, 1] * rel[:, 1])[:, None]
-    a = np.multiply.outer(-2.0 * apex[:, 0], vx)
-    a += np.multiply.outer(-2.0 * apex[:, 1], vy)
-    a += (vx * vx + vy * vy)[None, :]
-    a += (apex[:, 0] * apex[:, 0] + apex[:, 1] * apex[:, 1])[:, None]
-    return a, b, (rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1])[:, None]
-
-
-def _closest_d2(
-    s_free: np.ndarray, a: np.ndarray, b: np.ndarray, pp: np.ndarray, horizon_s: float
+def _coefficients(
+    rel: np.ndarray, apexes: tuple[np.ndarray, ...], b_const: tuple[np.ndarray, ...]
 ) -> np.ndarray:
-    """d^2 = |p|^2 - s (2 u.p - s |u|^2) with s = clip(u.p / |u|^2, 0, horizon)."""
-    s = np.clip(s_free, 0.0, horizon_s)
-    d2 = s * a
-    d2 -= b
-    d2 -= b
-    d2 *= s
-    d2 += pp
-    return d2
+    """(2 T M, 4): per apex kind t, the rows of b = u.p = [p_x, p_y, b_const_t, 0] (M each,
+    b_const_t = -apex_t.p), then those of a = |u|^2 = [-2 apex_x, -2 apex_y, |apex|^2, 1], so
+    that with the candidates' rows X = [v_x; v_y; 1; |v|^2] one product W X gives every
+    (a, b), u = v - apex_t."""
+    ap = np.stack(apexes)  # (T, M, 2)
+    n_t, m = ap.shape[0], rel.shape[0]
+    w = np.empty((2, n_t, m, 4))
+    w[0, :, :, :2] = rel
+    w[0, :, :, 2] = b_const
+    w[0, :, :, 3] = 0.0
+    np.multiply(ap, -2.0, out=w[1, :, :, :2])
+    w[1, :, :, 2] = np.einsum("tmk,tmk->tm", ap, ap)
+    w[1, :, :, 3] = 1.0
+    return w.reshape(2 * n_t * m, 4)
 
 
-def _violates(d2: np.ndarray, r2: np.ndarray, pp: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(C,) any obstacle with d2 < R^2, where for discs already entered: approaching."""
-    viol = d2 < r2[:, None]
-    inside = np.flatnonzero(pp[:, 0] < r2)
-    if inside.shape[0]:
-        viol[inside] = b[inside] > 0.0
-    return viol.any(axis=0)
+def _candidate_rows(vx: np.ndarray, vy: np.ndarray, dtype: type) -> np.ndarray:
+    """X = [v_x; v_y; 1; |v|^2] (4, C)."""
+    x = np.empty((4, vx.shape[0]), dtype=dtype)
+    x[0] = vx
+    x[1] = vy
+    x[2] = 1.0
+    x[3] = vx * vx + vy * vy
+    return x
 
 
 def unsafe_masks(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> tuple[np.ndarray, np.ndarray]:
@@ -203,56 +190,114 @@ def evaluate(
     [0, u T] is d^2 = |p|^2 - s (2 u.p - s |u|^2), compared with R^2. Outside a disc, u.p <= 0
     gives s = 0 and d^2 = |p|^2 >= R^2; inside it, a candidate violates iff it approaches
     (u.p > 0), so the robot may always leave.
+
+    Computation: u.p and |u|^2 of every (obstacle, candidate) pair come from one matrix
+    product (`_coefficients` x `_candidate_rows`); the intimate and the personal cones are
+    stacked as rows of the same (2M, C) arrays, so the test is about ten array operations.
     """
     n_c = vx.shape[0]
-    if cones.n == 0:
+    m = cones.n
+    if m == 0:
         z = np.zeros(n_c, dtype=bool)
         return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
-    # single precision for the (M, C) arrays: about 3x faster, and its error on d^2 (relative
-    # 1e-7 of |p|^2 <= a few hundred m^2) is far below a millimetre of clearance
-    exact = (vx, vy, cones)
-    cones = cones.as_float32()
-    vx, vy = np.asarray(vx, dtype=np.float32), np.asarray(vy, dtype=np.float32)
-    a, b, pp = _pair_terms(vx, vy, cones)
-    r_p2 = cones.radius_personal_m * cones.radius_personal_m
-    r_i2 = cones.radius_intimate_m * cones.radius_intimate_m
-    s_free = np.maximum(a, _EPS)
-    np.divide(b, s_free, out=s_free)
-    d2 = _closest_d2(s_free, a, b, pp, cones.horizon_s)
-    unsafe_i = _violates(d2, r_i2, pp, b)
-    if cones.apex_personal_mps is not cones.apex_mps:
-        # from (a, b) by the apex shift dq = apex - apex_p (4 array ops instead of 7):
-        # b_p = b + dq.p, a_p = a + 2 v.dq + |apex_p|^2 - |apex|^2
-        ap_, ai_, rel = cones.apex_personal_mps, cones.apex_mps, cones.rel_pos_m
-        dq = ai_ - ap_
-        bp = b + (dq[:, 0] * rel[:, 0] + dq[:, 1] * rel[:, 1])[:, None]
-        ap = np.multiply.outer(2.0 * dq[:, 0], vx)
-        ap += np.multiply.outer(2.0 * dq[:, 1], vy)
-        ap += a
-        ap += (np.einsum("ij,ij->i", ap_, ap_) - np.einsum("ij,ij->i", ai_, ai_))[:, None]
-        sp = np.maximum(ap, _EPS)
-        np.divide(bp, sp, out=sp)
-        d2 = _closest_d2(sp, ap, bp, pp, cones.personal_horizon_s)
-        unsafe_p = _violates(d2, r_p2, pp, bp) | unsafe_i
+    # single precision for the (2M, C) arrays: about 3x faster, and its error on d^2
+    # (relative 1e-7 of |p|^2 <= a few hundred m^2) is far below a millimetre of clearance
+    f32 = np.float32
+    c = np.column_stack(
+        [
+            cones.rel_pos_m,
+            cones.apex_mps,
+            cones.apex_personal_mps,
+            cones.radius_intimate_m,
+            cones.radius_personal_m,
+        ]
+    ).astype(f32)
+    px, py = c[:, 0], c[:, 1]
+    # per tier (intimate, personal) and obstacle: the constant term -apex.p of u.p, in single
+    # precision as before the product was used (the personal one by the apex shift
+    # dq = apex - apex_p), so that where u.p is zero in exact arithmetic (standing still, a
+    # pedestrian walking straight at the robot, whose component towards it the "own_motion"
+    # apex removes) its rounding, which decides the inside-the-disc test u.p > 0, is the same
+    k = np.empty((2, m), dtype=f32)
+    np.negative(c[:, 2] * px + c[:, 3] * py, out=k[0])
+    np.add(k[0], (c[:, 2] - c[:, 4]) * px + (c[:, 3] - c[:, 5]) * py, out=k[1])
+    apex = c[:, 2:6].reshape(m, 2, 2).transpose(1, 0, 2)  # (tier, M, 2)
+    pp = px * px + py * py
+    r2 = c[:, 6:8].T * c[:, 6:8].T  # (tier, M)
+    inside = pp < r2
+    # rows outside their disc are scaled by 1 / (|p|^2 - R^2) > 0, which leaves
+    # s = u.p / |u|^2 as it is and turns d^2 < R^2 into s (s |u|^2 - 2 u.p) < -1
+    scale = np.subtract(pp, r2, out=r2)
+    np.maximum(scale, 1e-9, out=scale)
+    np.divide(1.0, scale, out=scale)
+    scale[inside] = 1.0
+    # W (4M, 4): the rows of b = u.p = [p_x, p_y, k, 0] of both tiers, then those of
+    # a = |u|^2 = [-2 apex_x, -2 apex_y, |apex|^2, 1]; X = [v_x; v_y; 1; |v|^2] (4, C)
+    w = np.empty((2, 2, m, 4), dtype=f32)
+    w[0, :, :, :2] = c[:, :2]
+    w[0, :, :, 2] = k
+    w[0, :, :, 3] = 0.0
+    np.multiply(apex, -2.0, out=w[1, :, :, :2])
+    np.multiply(apex[:, :, 0], apex[:, :, 0], out=w[1, :, :, 2])
+    w[1, :, :, 2] += apex[:, :, 1] * apex[:, :, 1]
+    w[1, :, :, 3] = 1.0
+    w *= scale[None, :, :, None]
+    ab = np.matmul(w.reshape(4 * m, 4), _candidate_rows(vx, vy, f32))
+    b, a = ab[: 2 * m], ab[2 * m :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # |u|^2 <= 0 only by rounding where u ~ 0: s = nan or +-inf, never a violation
+        s = np.divide(b, a)
+    if cones.personal_horizon_s < cones.horizon_s:
+        np.clip(s[:m], 0.0, cones.horizon_s, out=s[:m])
+        np.clip(s[m:], 0.0, cones.personal_horizon_s, out=s[m:])
     else:
-        if cones.personal_horizon_s < cones.horizon_s:
-            d2 = _closest_d2(s_free, a, b, pp, cones.personal_horizon_s)
-        unsafe_p = _violates(d2, r_p2, pp, b) | unsafe_i
+        np.clip(s, 0.0, cones.horizon_s, out=s)
+    q = np.multiply(s, a, out=a)
+    q -= b
+    q -= b
+    q *= s
+    viol = q < -1.0
+    rows = np.flatnonzero(inside)
+    if rows.shape[0]:
+        viol[rows] = b[rows] > 0.0  # inside a disc: only approaching is unsafe
+    unsafe_i = viol[:m].any(axis=0)
+    unsafe_p = viol[m:].any(axis=0)
+    unsafe_p |= unsafe_i
     if want_ttc is None:
         want_ttc = bool(unsafe_i.all())
     ttc = None
     if want_ttc:
-        # double precision: times are reported, and this runs only in the fallback
-        vx, vy, cones = exact
-        a, b, pp = _pair_terms(vx, vy, cones)
-        c = pp - (cones.radius_contact_m * cones.radius_contact_m)[:, None]
-        disc = b * b - a * c
-        hit = (b > 0.0) & (disc >= 0.0)
-        t = (b - np.sqrt(np.where(hit, disc, 0.0))) / np.maximum(a, _EPS)
-        t = np.where(hit, np.maximum(t, 0.0), np.inf)
-        t[cones.is_group] = np.inf  # one touches people, not a group's region
-        ttc = t.min(axis=0)
+        ttc = _contact_ttc(vx, vy, cones)
     return unsafe_p, unsafe_i, ttc
+
+
+def _contact_ttc(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> np.ndarray:
+    """(C,) the smallest time (s) to touch a pedestrian (not a group disc), in double
+    precision: times are reported, and this runs only in the fallback."""
+    people = np.flatnonzero(~cones.is_group)
+    if people.shape[0] < cones.n:
+        cones = cones.subset(people)
+    m = cones.n
+    if m == 0:
+        return np.full(vx.shape[0], np.inf)
+    rel, apex = cones.rel_pos_m, cones.apex_mps
+    k = -(apex[:, 0] * rel[:, 0] + apex[:, 1] * rel[:, 1])
+    ab = np.matmul(_coefficients(rel, (apex,), (k,)), _candidate_rows(vx, vy, np.float64))
+    b, a = ab[:m], ab[m:]
+    c = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
+    c -= cones.radius_contact_m * cones.radius_contact_m
+    # first root of |u|^2 t^2 - 2 u.p t + c = 0 while approaching (u.p > 0)
+    disc = b * b
+    disc -= a * c[:, None]
+    hit = disc >= 0.0
+    hit &= b > 0.0
+    np.maximum(disc, 0.0, out=disc)
+    np.sqrt(disc, out=disc)
+    t = np.subtract(b, disc, out=disc)
+    t /= np.maximum(a, _EPS, out=a)
+    np.maximum(t, 0.0, out=t)
+    t[~hit] = np.inf
+    return t.min(axis=0)
 
 
 def time_to_collision_s(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> np.ndarray:

@@ -66,6 +66,8 @@ class Assistant:
             p.static_step_s,
             p.accel_mps2,
             p.alpha_accel_radps2,
+            distance_xy_fn=self._sdf.distance_xy,
+            distance_at_fn=self._sdf.distance_at,
         )
         self.velocity_map = VelocityMap(
             p.control_point_offset_m,

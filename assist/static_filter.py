@@ -23,7 +23,12 @@ DistanceFn = Callable[[np.ndarray], np.ndarray]
 
 
 class StaticFilter:
-    """Vectorised rollouts of C candidates x K steps."""
+    """Vectorised rollouts of C candidates x K steps.
+
+    `distance_fn` maps (K, 2) floor points to signed distances (m); `distance_xy_fn`, if
+    given, the same for points as a (2, K) array (x row, y row), and `distance_at_fn` for one
+    point (x, y) as floats: cheaper forms of the same look-up (`sim.geometry.DistanceField`
+    has all three)."""
 
     def __init__(
         self,
@@ -34,20 +39,31 @@ class StaticFilter:
         accel_mps2: float,
         alpha_accel_radps2: float,
         lookup_slack_m: float = 0.1,
+        distance_xy_fn: DistanceFn | None = None,
+        distance_at_fn: Callable[[float, float], float] | None = None,
     ) -> None:
         self._distance = distance_fn
+        self._distance_xy = (
+            distance_xy_fn if distance_xy_fn is not None else (lambda xy: distance_fn(xy.T))
+        )
+        self._distance_at = distance_at_fn
         self.robot_radius_m = robot_radius_m
         self.step_s = step_s
         k = max(1, round(horizon_s / step_s))
         self.t_mid_s = (np.arange(k) + 0.5) * step_s
         self._dv_max = accel_mps2 * self.t_mid_s[None, :]
         self._dw_max = alpha_accel_radps2 * self.t_mid_s[None, :]
+        self._neg_dv_max = -self._dv_max
+        self._neg_dw_max = -self._dw_max
         self.lookup_slack_m = lookup_slack_m
 
-    def _ramp(self, start: float, targets: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    def _ramp(
+        self, start: float, targets: np.ndarray, limit: np.ndarray, neg_limit: np.ndarray
+    ) -> np.ndarray:
         d = np.minimum(targets[:, None] - start, limit)
-        np.maximum(d, -limit, out=d)
+        np.maximum(d, neg_limit, out=d)
         d += start
+        d *= self.step_s
         return d
 
     def _steps(
@@ -56,14 +72,19 @@ class StaticFilter:
         speeds: np.ndarray,
         omegas: np.ndarray,
         theta0: float,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per distinct speed: step lengths (V, K); per distinct turn rate: cos, sin (W, K)."""
-        ds = self._ramp(vel[0], speeds, self._dv_max) * self.step_s
-        dth = self._ramp(vel[1], omegas, self._dw_max) * self.step_s
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per distinct speed: step lengths (V, K); per distinct turn rate: the cos and sin of
+        the mid-step headings, (2, W, K)."""
+        ds = self._ramp(vel[0], speeds, self._dv_max, self._neg_dv_max)
+        dth = self._ramp(vel[1], omegas, self._dw_max, self._neg_dw_max)
         th = np.cumsum(dth, axis=1)
-        th -= 0.5 * dth
+        dth *= 0.5
+        th -= dth
         th += theta0
-        return ds, np.cos(th), np.sin(th)
+        cs = np.empty((2, *th.shape))
+        np.cos(th, out=cs[0])
+        np.sin(th, out=cs[1])
+        return ds, cs
 
     def rollout(
         self,
@@ -74,10 +95,10 @@ class StaticFilter:
     ) -> np.ndarray:
         """Axle positions (C, K, 2) after each step for candidate commands (any values)."""
         x0, y0, th0 = pose
-        ds, c, s = self._steps(vel, np.asarray(cmd_v, float), np.asarray(cmd_omega, float), th0)
+        ds, cs = self._steps(vel, np.asarray(cmd_v, float), np.asarray(cmd_omega, float), th0)
         out = np.empty((*ds.shape, 2))
-        out[..., 0] = x0 + np.cumsum(ds * c, axis=1)
-        out[..., 1] = y0 + np.cumsum(ds * s, axis=1)
+        out[..., 0] = x0 + np.cumsum(ds * cs[0], axis=1)
+        out[..., 1] = y0 + np.cumsum(ds * cs[1], axis=1)
         return out
 
     def clearance_m(
@@ -96,35 +117,49 @@ class StaticFilter:
         the result is exact where it is small and a lower bound above radius + slack.
         """
         x0, y0, th0 = pose
-        d0 = float(self._distance(np.array([[x0, y0]]))[0])
-        ds_u, c_u, s_u = self._steps(vel, speeds, omegas, th0)
-        bound_u = d0 - np.cumsum(np.abs(ds_u), axis=1)
+        if self._distance_at is not None:
+            d0 = self._distance_at(x0, y0)
+        else:
+            d0 = float(self._distance(np.array([[x0, y0]]))[0])
+        ds_u, cs_u = self._steps(vel, speeds, omegas, th0)
+        bound_u = np.abs(ds_u)
+        np.cumsum(bound_u, axis=1, out=bound_u)
+        np.subtract(d0, bound_u, out=bound_u)
         need_u = bound_u < self.robot_radius_m + self.lookup_slack_m
-        if not need_u.any():
-            return bound_u.min(axis=1)[v_idx] - self.robot_radius_m
+        out = np.take(bound_u.min(axis=1), v_idx)
+        need_v = need_u.any(axis=1)
+        if not need_v.any():
+            out -= self.robot_radius_m
+            return out
         # only the candidates whose speed needs a look-up, and only up to its last step
+        k_all = bound_u.shape[1]
         k_max = int(np.flatnonzero(need_u.any(axis=0))[-1]) + 1
-        rows = np.flatnonzero(need_u.any(axis=1)[v_idx])
-        vr, wr = v_idx[rows], w_idx[rows]
-        out = bound_u.min(axis=1)[v_idx]
-        bound = bound_u[vr, :k_max]
-        need = need_u[vr, :k_max]
-        ds = ds_u[vr, :k_max]
-        sx = ds * c_u[wr, :k_max]
-        ds *= s_u[wr, :k_max]
-        np.cumsum(sx, axis=1, out=sx)
-        np.cumsum(ds, axis=1, out=ds)
-        pts = np.empty((int(np.count_nonzero(need)), 2))
-        pts[:, 0] = sx[need]
-        pts[:, 1] = ds[need]
-        pts[:, 0] += x0
-        pts[:, 1] += y0
-        bound[need] = self._distance(pts)
+        rows = np.flatnonzero(np.take(need_v, v_idx))
+        vr, wr = np.take(v_idx, rows), np.take(w_idx, rows)
+        tail = None
+        if k_max < k_all:
+            tail = np.take(bound_u[:, k_max:].min(axis=1), vr)
+            bound_u, need_u, ds_u, cs_u = (
+                bound_u[:, :k_max],
+                need_u[:, :k_max],
+                ds_u[:, :k_max],
+                cs_u[:, :, :k_max],
+            )
+        # (2, R, K): the axle displacements x, y after each step
+        xy = np.take(cs_u, wr, axis=1)
+        xy *= np.take(ds_u, vr, axis=0)
+        np.cumsum(xy, axis=2, out=xy)
+        need = np.take(need_u, vr, axis=0)
+        pts = xy[:, need]
+        pts += ((x0,), (y0,))
+        bound = np.take(bound_u, vr, axis=0)
+        bound[need] = self._distance_xy(pts)
         low = bound.min(axis=1)
-        if k_max < bound_u.shape[1]:
-            np.minimum(low, bound_u[vr, k_max:].min(axis=1), out=low)
+        if tail is not None:
+            np.minimum(low, tail, out=low)
         out[rows] = low
-        return out - self.robot_radius_m
+        out -= self.robot_radius_m
+        return out
 
     def safe_mask(self, clearance_m: np.ndarray, margin_m: float) -> np.ndarray:
         """Candidates keeping `margin_m`; if none does, those with the largest clearance.

@@ -112,6 +112,21 @@ class DistanceField:
         object.__setattr__(self, "_flat", np.ascontiguousarray(self.values).reshape(-1))
         ny, nx = self.values.shape
         object.__setattr__(self, "_limits", (nx - 1.000001, ny - 1.000001, nx))
+        object.__setattr__(self, "_origin_col", np.array(self.origin_xy_m)[:, None])
+        object.__setattr__(self, "_limit_col", np.array([[nx - 1.000001], [ny - 1.000001]]))
+        # per cell k = iy * nx + ix: [v00, v01, v10 - v00, v11 - v01] (v_ab = value at ix + a,
+        # iy + b), so that a bilinear look-up is one gather and seven operations; the same
+        # arithmetic as `_interp`, hence the same results to the bit
+        flat = self._flat
+        n = flat.shape[0]
+        pad = np.concatenate([flat, np.zeros(nx + 1)])
+        corners = np.empty((n, 4))
+        corners[:, 0] = flat
+        corners[:, 1] = pad[nx : n + nx]
+        corners[:, 2] = pad[1 : n + 1] - flat
+        corners[:, 3] = pad[nx + 1 : n + nx + 1] - pad[nx : n + nx]
+        corners.flags.writeable = False
+        object.__setattr__(self, "_corners", corners)
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p = np.asarray(points, dtype=np.float64)
@@ -138,7 +153,42 @@ class DistanceField:
 
     def distance_m(self, points: np.ndarray) -> np.ndarray:
         """Bilinear signed distance (m) at (K, 2) points: a (K,) array."""
-        return self._interp(self._flat, points)
+        return self.distance_xy(np.asarray(points, dtype=np.float64).T)
+
+    def distance_xy(self, xy: np.ndarray) -> np.ndarray:
+        """`distance_m` of points given as a (2, K) array (row 0 x, row 1 y; m): a (K,) array.
+
+        The same arithmetic as `_interp`, so the same values to the bit, in fewer numpy calls
+        (one gather of the cell corners; the rows keep numpy's inner loops long)."""
+        g = xy - self._origin_col
+        g *= 1.0 / self.cell_m
+        np.maximum(g, 0.0, out=g)
+        np.minimum(g, self._limit_col, out=g)
+        cell = g.astype(np.intp)
+        g -= cell  # the fractions (fx, fy)
+        k = cell[1] * self._limits[2]
+        k += cell[0]
+        c = np.take(self._corners, k, axis=0)
+        top = c[:, 2] * g[0]
+        top += c[:, 0]
+        out = c[:, 3] * g[0]
+        out += c[:, 1]
+        out -= top
+        out *= g[1]
+        out += top
+        return out
+
+    def distance_at(self, x_m: float, y_m: float) -> float:
+        """`distance_m` at one point, in plain Python (cheaper than numpy for a single point)."""
+        lim_x, lim_y, nx = self._limits
+        inv = 1.0 / self.cell_m
+        gx = min(max((x_m - self.origin_xy_m[0]) * inv, 0.0), lim_x)
+        gy = min(max((y_m - self.origin_xy_m[1]) * inv, 0.0), lim_y)
+        ix, iy = int(gx), int(gy)
+        fx, fy = gx - ix, gy - iy
+        v00, v01, d0, d1 = self._corners[iy * nx + ix].tolist()
+        top = v00 + d0 * fx
+        return top + (v01 + d1 * fx - top) * fy
 
     def distance_and_gradient(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance (K,) and its gradient (K, 2), pointing away from the nearest obstacle."""
