@@ -214,10 +214,12 @@ class PathFollower:
         self._progress_m = max(self._progress_m, s)
         return point_at(self.path, self._progress_m + self.lookahead_m)
 
-    def command(self, robot: RobotState) -> Command:
-        """The (v, omega) that steers `robot` onto the pursued point."""
+    def command(self, robot: RobotState, target: np.ndarray | None = None) -> Command:
+        """The (v, omega) that steers `robot` onto the pursued point (or onto `target`, a
+        point of the path chosen by the caller)."""
         xy = np.array([robot.x_m, robot.y_m])
-        target = self.lookahead_point(xy)
+        if target is None:
+            target = self.lookahead_point(xy)
         delta = target - xy
         dist = float(np.hypot(delta[0], delta[1]))
         remaining = self._length_m - self._progress_m
@@ -267,12 +269,23 @@ class ReplanningOperator:
     other end of a table) the path is planned again from the robot's position, as a person
     steering for the goal would; a follower whose progress only moves forward would
     otherwise keep pursuing a point behind a table. Ignores people.
+
+    It also looks where it steers: the pursued point is the farthest of the path points
+    `lookahead_m`, 0.75, 0.5, 0.25 m beyond the closest one whose straight line from the robot
+    keeps `robot.radius_m + sight_margin_m` from walls and tables; when none does, the path is
+    planned again from where the robot is. Pure pursuit aims the robot at the chord to a point
+    1 m ahead, and a robot moved within a table's clearance (an assistant's detour) then aims
+    through the table's corner: every forward command was statically unsafe, the assistant
+    held the robot and the trial stood until its time limit (closed loop hall-a approach
+    seeds 5 and 8), where a person would steer round the corner. On the path itself
+    (clearance 0.45 m) the 1 m chord is always clear, so an unassisted robot is unaffected.
     """
 
     layout: Layout
     goal_xy: np.ndarray | None = None
     clearance_m: float = 0.45
     replan_off_path_m: float = 0.75
+    sight_margin_m: float = 0.05
     replans: int = 0
     _follower: PathFollower | None = None
 
@@ -302,5 +315,23 @@ class ReplanningOperator:
         _, off_m = project_on_path(self._follower.path, xy)
         if off_m > self.replan_off_path_m:
             self._plan(xy)
+        target = self._sighted_target(xy, robot.radius_m)
+        if target is None:
+            self._plan(xy)
+            target = self._sighted_target(xy, robot.radius_m)
         assert self._follower is not None
-        return self._follower.command(robot)
+        return self._follower.command(robot, target)
+
+    def _sighted_target(self, xy: np.ndarray, radius_m: float) -> np.ndarray | None:
+        """The farthest pursued point in sight (None if none is): see the class notes."""
+        f = self._follower
+        assert f is not None
+        s, _ = project_on_path(f.path, xy)
+        f._progress_m = max(f._progress_m, s)
+        sdf = distance_field(self.layout)
+        need = min(radius_m + self.sight_margin_m, float(sdf.distance_m(xy[None])[0]))
+        for ahead in (f.lookahead_m, 0.75, 0.5, 0.25):
+            target = point_at(f.path, f._progress_m + ahead)
+            if _visible(sdf, xy, target, need)[0]:
+                return target
+        return None

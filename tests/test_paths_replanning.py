@@ -52,3 +52,35 @@ def test_a_follower_alone_keeps_pursuing_its_old_path():
     f.lookahead_point(np.array([6.0, 0.0]))
     target = f.lookahead_point(np.array([2.0, -3.0]))
     assert target[0] > 6.0
+
+
+def test_operator_does_not_aim_through_a_table_corner():
+    # hall-a table-5 spans 11.6-13.4 x 2.0-2.8; the path was planned north past its west end
+    # from (11.13, 1.93); an assistant then moved the robot 0.62 m east (no re-plan), 0.41 m
+    # below the table: the point 1 m ahead on the old path lies behind the table's corner
+    from sim.geometry import distance_field
+    from sim.paths import _visible
+
+    hall = load_layout("hall-a")
+    op = ReplanningOperator(hall)
+    op.command(_robot(11.13, 1.93, math.pi / 2))
+    old = op._follower.path
+    xy = np.array([11.64, 1.59])
+    sdf = distance_field(hall)
+    ahead = op._follower.lookahead_point(xy)
+    assert not _visible(sdf, xy, ahead, 0.35)[0]  # plain pure pursuit scrapes the corner
+    c = op.command(_robot(11.64, 1.59, 1.96))
+    assert op._follower.path is not old  # re-planned from where the robot is
+    target = op._sighted_target(xy, 0.3)
+    assert target is not None and _visible(sdf, xy, target, 0.35)[0]
+    # the new path runs east below the table (shorter from here): it turns towards it first
+    assert target[1] < 2.0 - 0.35 and c.v_mps == 0.0 and c.omega_radps < 0.0
+
+
+def test_operator_on_its_path_pursues_the_usual_point():
+    hall = load_layout("hall-a")
+    op = ReplanningOperator(hall)
+    robot = _robot(1.5, 6.0)
+    c = op.command(robot)
+    plain = PathFollower(op._follower.path).command(robot)
+    assert c == plain
