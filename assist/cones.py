@@ -176,9 +176,16 @@ def unsafe_masks(vx: np.ndarray, vy: np.ndarray, cones: ConeSet) -> tuple[np.nda
 
 
 def evaluate(
-    vx: np.ndarray, vy: np.ndarray, cones: ConeSet, want_ttc: bool | None = None
+    vx: np.ndarray,
+    vy: np.ndarray,
+    cones: ConeSet,
+    want_ttc: bool | None = None,
+    keep: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Cone membership of C candidate velocities against M cones, in one pass.
+
+    `keep` (M,) bool, if given: only those obstacles count, as with `cones.subset(keep)`
+    (e.g. `reachable(cones, ...)`), without building the subset.
 
     Returns (unsafe_personal, unsafe_intimate, ttc_contact): (C,) bools and, when `want_ttc`
     (or None: only when every candidate is unsafe in the intimate tier), the smallest time (s)
@@ -196,8 +203,7 @@ def evaluate(
     stacked as rows of the same (2M, C) arrays, so the test is about ten array operations.
     """
     n_c = vx.shape[0]
-    m = cones.n
-    if m == 0:
+    if cones.n == 0 or (keep is not None and not keep.any()):
         z = np.zeros(n_c, dtype=bool)
         return z, z.copy(), (np.full(n_c, np.inf) if want_ttc else None)
     # single precision for the (2M, C) arrays: about 3x faster, and its error on d^2
@@ -211,7 +217,9 @@ def evaluate(
             cones.radius_intimate_m,
             cones.radius_personal_m,
         ]
-    ).astype(f32)
+    )
+    c = (c if keep is None else c[keep]).astype(f32)
+    m = c.shape[0]
     px, py = c[:, 0], c[:, 1]
     # per tier (intimate, personal) and obstacle: the constant term -apex.p of u.p, in single
     # precision as before the product was used (the personal one by the apex shift
@@ -267,7 +275,7 @@ def evaluate(
         want_ttc = bool(unsafe_i.all())
     ttc = None
     if want_ttc:
-        ttc = _contact_ttc(vx, vy, cones)
+        ttc = _contact_ttc(vx, vy, cones if keep is None else cones.subset(keep))
     return unsafe_p, unsafe_i, ttc
 
 

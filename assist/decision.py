@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -9,8 +10,22 @@ import numpy as np
 
 from sim.state import Command
 
+_SpaceValues = tuple[
+    tuple[float, float],
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    float,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]
 
-@dataclass(frozen=True, slots=True)
+
 class VelocitySpace:
     """The velocity-space picture behind one decision, for a top-down map view.
 
@@ -23,20 +38,125 @@ class VelocitySpace:
     - `horizon_s`: T.
     `safe_mps` (S, 2) are the candidate velocities of the tier used (the safe velocity set);
     `v_opt_mps`, `v_pref_mps`, `v_goal_mps` (2,) the chosen, operator's and goal velocities.
+
+    Immutable. Built from its values, or by `VelocitySpace.deferred(make)` from a function
+    that returns them (in the order above), called on the first access: decide() runs 60
+    times a second, the map view reads the picture a few times a second at most. Pickles as
+    its values.
     """
 
-    origin_m: tuple[float, float]
-    apex_mps: np.ndarray
-    left_dir: np.ndarray
-    right_dir: np.ndarray
-    rel_pos_m: np.ndarray
-    radius_m: np.ndarray
-    is_group: np.ndarray
-    horizon_s: float
-    safe_mps: np.ndarray
-    v_opt_mps: np.ndarray
-    v_pref_mps: np.ndarray
-    v_goal_mps: np.ndarray
+    __slots__ = ("_make", "_values")
+
+    def __init__(
+        self,
+        origin_m: tuple[float, float],
+        apex_mps: np.ndarray,
+        left_dir: np.ndarray,
+        right_dir: np.ndarray,
+        rel_pos_m: np.ndarray,
+        radius_m: np.ndarray,
+        is_group: np.ndarray,
+        horizon_s: float,
+        safe_mps: np.ndarray,
+        v_opt_mps: np.ndarray,
+        v_pref_mps: np.ndarray,
+        v_goal_mps: np.ndarray,
+    ) -> None:
+        values: _SpaceValues = (
+            origin_m,
+            apex_mps,
+            left_dir,
+            right_dir,
+            rel_pos_m,
+            radius_m,
+            is_group,
+            horizon_s,
+            safe_mps,
+            v_opt_mps,
+            v_pref_mps,
+            v_goal_mps,
+        )
+        object.__setattr__(self, "_values", values)
+        object.__setattr__(self, "_make", None)
+
+    @classmethod
+    def deferred(cls, make: Callable[[], _SpaceValues]) -> VelocitySpace:
+        """A picture computed by `make()` when first read (`make` must not depend on state
+        that changes afterwards)."""
+        space = cls.__new__(cls)
+        object.__setattr__(space, "_values", None)
+        object.__setattr__(space, "_make", make)
+        return space
+
+    def _get(self) -> _SpaceValues:
+        values = self._values
+        if values is None:
+            make = self._make
+            if make is None:  # another thread has just computed them
+                values = self._values
+                assert values is not None
+                return values
+            values = make()
+            object.__setattr__(self, "_values", values)
+            object.__setattr__(self, "_make", None)
+        return values
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"VelocitySpace is immutable (cannot set {name!r})")
+
+    def __reduce__(self) -> tuple[type[VelocitySpace], _SpaceValues]:
+        return (VelocitySpace, self._get())
+
+    def __repr__(self) -> str:
+        return f"VelocitySpace(origin_m={self.origin_m}, cones={self.apex_mps.shape[0]})"
+
+    @property
+    def origin_m(self) -> tuple[float, float]:
+        return self._get()[0]
+
+    @property
+    def apex_mps(self) -> np.ndarray:
+        return self._get()[1]
+
+    @property
+    def left_dir(self) -> np.ndarray:
+        return self._get()[2]
+
+    @property
+    def right_dir(self) -> np.ndarray:
+        return self._get()[3]
+
+    @property
+    def rel_pos_m(self) -> np.ndarray:
+        return self._get()[4]
+
+    @property
+    def radius_m(self) -> np.ndarray:
+        return self._get()[5]
+
+    @property
+    def is_group(self) -> np.ndarray:
+        return self._get()[6]
+
+    @property
+    def horizon_s(self) -> float:
+        return self._get()[7]
+
+    @property
+    def safe_mps(self) -> np.ndarray:
+        return self._get()[8]
+
+    @property
+    def v_opt_mps(self) -> np.ndarray:
+        return self._get()[9]
+
+    @property
+    def v_pref_mps(self) -> np.ndarray:
+        return self._get()[10]
+
+    @property
+    def v_goal_mps(self) -> np.ndarray:
+        return self._get()[11]
 
 
 Tier = Literal["personal", "intimate", "fallback"]

@@ -36,8 +36,10 @@ class GoalGuide:
         self.path: np.ndarray | None = None
         self.replans = 0
         self.reproject_m = 0.02
-        self._last_xy: np.ndarray | None = None
+        self._last_xy: tuple[float, float] | None = None
         self._target = self.goal_xy
+        self._target_xy = (float(self.goal_xy[0]), float(self.goal_xy[1]))
+        self._goal_x, self._goal_y = self._target_xy
 
     def _plan(self, xy: np.ndarray) -> None:
         try:
@@ -75,15 +77,18 @@ class GoalGuide:
     def velocity(self, xy: np.ndarray) -> np.ndarray:
         """v_goal (2,): `speed_mps` towards the pursued point, slowing within 1 m of the goal.
 
-        The pursued point is re-projected only after the robot moved `reproject_m` (2 cm)."""
-        if self._last_xy is None or float(np.hypot(*(xy - self._last_xy))) > self.reproject_m:
-            self._target = self.target(xy)
-            self._last_xy = np.array(xy, dtype=np.float64)
-        target = self._target
-        delta = target - xy
-        dist = float(np.hypot(delta[0], delta[1]))
+        The pursued point is re-projected only after the robot moved `reproject_m` (2 cm).
+        Scalar arithmetic (the same operations as on arrays, numpy's hypot)."""
+        x, y = float(xy[0]), float(xy[1])
+        last = self._last_xy
+        if last is None or float(np.hypot(x - last[0], y - last[1])) > self.reproject_m:
+            self._target = self.target(np.array([x, y]))
+            self._last_xy = (x, y)
+            self._target_xy = (float(self._target[0]), float(self._target[1]))
+        dx, dy = self._target_xy[0] - x, self._target_xy[1] - y
+        dist = float(np.hypot(dx, dy))
         if dist < 1e-9:
             return np.zeros(2)
-        to_goal = float(np.hypot(*(self.goal_xy - xy)))
-        speed = self._speed * min(1.0, to_goal)
-        return delta * (speed / dist)
+        to_goal = float(np.hypot(self._goal_x - x, self._goal_y - y))
+        f = self._speed * min(1.0, to_goal) / dist
+        return np.array([dx * f, dy * f])

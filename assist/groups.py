@@ -74,7 +74,9 @@ def connected_groups(related: np.ndarray) -> list[np.ndarray]:
             i = parent[i]
         return i
 
-    ii, jj = np.nonzero(np.triu(related, 1))
+    ii, jj = np.nonzero(related)
+    upper = ii < jj  # each pair once (cheaper than np.triu on the whole matrix)
+    ii, jj = ii[upper], jj[upper]
     for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
         ri, rj = find(i), find(j)
         if ri != rj:
@@ -174,8 +176,14 @@ class GroupTracker:
             self._members = []
             return group_discs([], pos_m, vel_mps, radius_m)
         now = relation_matrix(pos_m, vel_mps, *self._rule).astype(np.float64)
-        score = now.copy()
-        if self._t_s is not None and self._ids.shape[0] > 0:
+        score = now
+        if self._t_s is not None and np.array_equal(ids, self._ids):
+            # the same pedestrians in the same order (the usual case): no re-indexing
+            dt = max(0.0, t_s - self._t_s)
+            gain = 1.0 - np.exp(-dt / self._tau_s) if dt > 0 else 0.0
+            prev = self._score
+            score = prev + gain * (now - prev)
+        elif self._t_s is not None and self._ids.shape[0] > 0:
             dt = max(0.0, t_s - self._t_s)
             gain = 1.0 - np.exp(-dt / self._tau_s) if dt > 0 else 0.0
             order = np.argsort(self._ids)

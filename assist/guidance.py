@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 import math
+from functools import cache
 
 import numpy as np
 
 from sim.state import Command
+
+
+@cache
+def _times(n: int, step_s: float) -> np.ndarray:
+    """0, step, ..., n step (s), read-only (shared between calls)."""
+    t = np.arange(n + 1) * step_s
+    t.flags.writeable = False
+    return t
 
 
 def rollout_path(
@@ -17,8 +26,7 @@ def rollout_path(
     The first point is the current position; read-only float64.
     """
     x0, y0, th0 = pose
-    n = round(horizon_s / step_s)
-    t = np.arange(n + 1) * step_s
+    t = _times(round(horizon_s / step_s), step_s)
     v, w = command.v_mps, command.omega_radps
     if abs(w) < 1e-6:
         xs = x0 + v * t * math.cos(th0)

@@ -16,6 +16,7 @@ decision (for w2 and the display hysteresis) and the group tracker; `reset` star
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
@@ -44,6 +45,39 @@ normalised axes, so the robot stands only when nothing else is allowed)."""
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
+
+
+def _velocity_space(
+    all_cones: cn.ConeSet,
+    tier: Tier,
+    origin: np.ndarray,
+    vx: np.ndarray,
+    vy: np.ndarray,
+    allowed: np.ndarray,
+    k: int,
+    v_pref: tuple[float, float],
+    goal_v: np.ndarray,
+    horizon_s: float,
+) -> tuple:
+    """The values of one decision's `VelocitySpace` (the cones of the tier used, the safe
+    set, the chosen, operator's and goal velocities)."""
+    personal = tier == "personal"
+    radius = all_cones.radius_personal_m if personal else all_cones.radius_intimate_m
+    left, right = cn.cone_edges(all_cones, "personal" if personal else "intimate")
+    return (
+        (float(origin[0]), float(origin[1])),
+        _readonly(all_cones.apex_mps),
+        _readonly(left),
+        _readonly(right),
+        _readonly(all_cones.rel_pos_m),
+        _readonly(radius),
+        _readonly(all_cones.is_group),
+        horizon_s,
+        _readonly(np.column_stack([vx[allowed], vy[allowed]])),
+        _readonly(np.array([vx[k], vy[k]])),
+        _readonly(np.array(v_pref)),
+        _readonly(np.asarray(goal_v, dtype=np.float64)),
+    )
 
 
 class Assistant:
@@ -285,9 +319,17 @@ class Assistant:
             if w3 > 0:
                 targets.append((w3, float(goal_v[0]), float(goal_v[1])))
             a, b = vx, vy
-        cost = np.zeros(a.shape[0])
-        for w, ta, tb in targets:
-            cost += w * ((a - ta) ** 2 + (b - tb) ** 2)
+        # every target at once, as rows: w ((a - ta)^2 + (b - tb)^2), summed in order
+        wt, ta, tb = np.array(targets).T[:, :, None]
+        da = a - ta
+        da *= da
+        db = b - tb
+        db *= db
+        da += db
+        da *= wt
+        cost = da[0]
+        for row in da[1:]:
+            cost += row
         return cost
 
     def decide(
@@ -359,8 +401,9 @@ class Assistant:
             p.personal_horizon_s,
             p.personal_apex,
         )
-        active = all_cones.subset(cn.reachable(all_cones, self._max_speed))
-        unsafe_p, unsafe_i, ttc = cn.evaluate(vx, vy, active)
+        unsafe_p, unsafe_i, ttc = cn.evaluate(
+            vx, vy, all_cones, keep=cn.reachable(all_cones, self._max_speed)
+        )
 
         # (5) objective, paper eq. 2
         vpx = lx[-3] * c_th - ly[-3] * s_th
@@ -386,19 +429,21 @@ class Assistant:
 
         # (4) tiers
         tier: Tier
-        safe_p = ~unsafe_p
-        safe_i = ~unsafe_i
-        best_p = float(np.min(np.where(safe_p, cost, np.inf)))
-        best_i = float(np.min(np.where(safe_i, cost, np.inf)))
+        masked = np.where(unsafe_p, np.inf, cost)
+        k = int(np.argmin(masked))
+        best_p = float(masked[k])
         # strict tiers by default; with a finite slack, personal space is kept unless that
         # costs more than `personal_tier_slack` over the best intimate-safe candidate
-        if np.isfinite(best_p) and best_p <= best_i + p.personal_tier_slack:
-            tier, allowed = "personal", safe_p
-            k = int(np.argmin(np.where(allowed, cost, np.inf)))
+        slack = p.personal_tier_slack
+        if math.isfinite(best_p) and (
+            slack == math.inf or best_p <= float(np.min(np.where(unsafe_i, np.inf, cost))) + slack
+        ):
+            tier, allowed = "personal", ~unsafe_p
         else:
-            if np.isfinite(best_i):
-                tier, allowed = "intimate", safe_i
-                k = int(np.argmin(np.where(allowed, cost, np.inf)))
+            masked = np.where(unsafe_i, np.inf, cost)
+            k = int(np.argmin(masked))
+            if math.isfinite(float(masked[k])):
+                tier, allowed = "intimate", ~unsafe_i
             else:
                 tier, allowed = "fallback", np.ones(idx.shape[0], bool)
                 assert ttc is not None
@@ -416,30 +461,35 @@ class Assistant:
             p.guidance_threshold,
             p.guidance_hysteresis,
         )
-        radius = all_cones.radius_intimate_m if tier != "personal" else all_cones.radius_personal_m
-        left, right = cn.cone_edges(all_cones, "intimate" if tier != "personal" else "personal")
-        space = VelocitySpace(
-            origin_m=(float(origin[0]), float(origin[1])),
-            apex_mps=_readonly(all_cones.apex_mps),
-            left_dir=_readonly(left),
-            right_dir=_readonly(right),
-            rel_pos_m=_readonly(all_cones.rel_pos_m),
-            radius_m=_readonly(radius),
-            is_group=_readonly(all_cones.is_group),
-            horizon_s=p.cone_horizon_s,
-            safe_mps=_readonly(np.column_stack([vx[allowed], vy[allowed]])),
-            v_opt_mps=_readonly(np.array([vx[k], vy[k]])),
-            v_pref_mps=_readonly(np.array([float(vpx), float(vpy)])),
-            v_goal_mps=_readonly(np.asarray(goal_v, dtype=np.float64)),
+        # the map view's picture, computed only if something reads it
+        space = VelocitySpace.deferred(
+            partial(
+                _velocity_space,
+                all_cones,
+                tier,
+                origin,
+                vx,
+                vy,
+                allowed,
+                k,
+                (float(vpx), float(vpy)),
+                goal_v,
+                p.cone_horizon_s,
+            )
         )
+        op_path = operator_path(pose, u, p.path_horizon_s, p.path_step_s)
         decision = Decision(
             v_opt=v_opt,
             u_op=u,
             tier=tier,
             disagreement=dis,
             force=haptic_force(v_opt, u, p.kp_n, p.force_max_n, p.v_max_mps, p.omega_max_radps),
-            operator_path=operator_path(pose, u, p.path_horizon_s, p.path_step_s),
-            guidance_path=guidance_path(pose, v_opt, p.path_horizon_s, p.path_step_s),
+            operator_path=op_path,
+            guidance_path=(
+                op_path
+                if v_opt == u  # the same arc (paths are read-only)
+                else guidance_path(pose, v_opt, p.path_horizon_s, p.path_step_s)
+            ),
             steering_bars=bars_for(u, v_opt, p.omega_max_radps),
             guidance_visible=visible,
             candidates=self.n_candidates,
