@@ -29,7 +29,9 @@ class Settings(BaseSettings):
     frame_fps: float = Field(default=30.0, gt=0, le=60)
     jpeg_quality: int = Field(default=80, ge=10, le=100)
     secret_key: str = Field(default="dev-insecure-change-me", min_length=8)
-    frame_workers: int = Field(default=2, ge=1, le=32, description="threads encoding frames")
+    frame_workers: int = Field(
+        default=2, ge=1, le=32, description="render threads in each shard's render process"
+    )
     time_scale: float = Field(
         default=1.0, ge=0.1, le=20.0, description="sim seconds per wall second (pilots only)"
     )

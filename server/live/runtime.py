@@ -45,8 +45,11 @@ class ShardHandle:
         ctx = mp.get_context("spawn")
         self.index = index
         self.conn, child = ctx.Pipe(duplex=True)
+        # Not a daemon: a shard starts its own render process, which a daemonic process may
+        # not. A shard ends on ("stop",) or when this end of the pipe closes (the web process
+        # exited, however it did), and its render process ends with it the same way.
         self.process = ctx.Process(
-            target=shard_main, args=(child, config), name=f"socnav-shard-{index}", daemon=True
+            target=shard_main, args=(child, config), name=f"socnav-shard-{index}"
         )
         self.process.start()
         child.close()

@@ -13,9 +13,10 @@ shard -> web: ("frame", sid, bytes) ("map", sid, bytes) ("telemetry", sid, dict)
 
 All sessions of a shard tick together on one absolute 60 Hz schedule (it never drifts: the
 n-th tick is due at t0 + n dt; lag is how late a tick starts). Frames are rendered every
-`tick_hz / frame_fps` ticks in a small thread pool (drawing and JPEG encoding release the
-GIL), and only while the session has credits: at most FRAME_WINDOW frames are in flight
-between the render and the client's ack, so a slow client gets fresh frames, never stale ones.
+`tick_hz / frame_fps` ticks by the shard's render process (server.live.renderproc: its own
+GIL, a lower priority, so ticks stay on time when CPU is short), one at a time per session and
+only while the session has credits: at most FRAME_WINDOW frames are in flight between the
+render and the client's ack, so a slow client gets fresh frames, never stale ones.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from server.live.core import SessionCore
-from server.live.protocol import MAP_MAGIC, pack_frame_header
 from server.live.recorder import Recorder
+from server.live.renderproc import RenderProcess
 from server.live.seam import TrialSpec
 
 log = logging.getLogger(__name__)
@@ -92,7 +93,11 @@ class Shard:
         self.slots: dict[str, _Slot] = {}
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._send_lock = threading.Lock()
-        self._pool = ThreadPoolExecutor(int(config.get("frame_workers", 2)), "frame")
+        self._frame_workers = int(config.get("frame_workers", 2))
+        self._frames: RenderProcess | None = None
+        self._frames_started_s = -1e9
+        self._rendering: dict[tuple[str, str], _Slot] = {}
+        """(kind, sid) -> the slot whose frame or map is being rendered."""
         self._lag_ms: list[float] = []
         self.lag_hist = np.zeros(LAG_BINS + 1, dtype=np.int64)
         self._opening: dict[str, str] = {}
@@ -121,12 +126,50 @@ class Shard:
             if msg[0] == "stop":
                 return
 
+    def _render_process(self) -> RenderProcess | None:
+        """The render process, (re)started if it is not running (at most once a second)."""
+        if self._frames is not None and self._frames.alive:
+            return self._frames
+        now = time.monotonic()
+        if now - self._frames_started_s < 1.0:
+            return None
+        if self._frames is not None:
+            log.error("shard: the render process exited; starting another")
+            self._frames.stop(timeout_s=0.5)
+            # jobs in flight are lost: nothing is being rendered, nothing is in flight
+            self._rendering.clear()
+            for slot in self.slots.values():
+                slot.rendering = slot.map_rendering = False
+                slot.in_flight, slot.acked_seq = 0, slot.frame_seq
+        self._frames_started_s = now
+        self._frames = RenderProcess(self.jpeg_quality, self._frame_workers, self._rendered)
+        return self._frames
+
+    def _rendered(self, msg: tuple) -> None:
+        """A result from the render process (its reader thread)."""
+        kind = msg[0]
+        if kind == "failed":
+            kind, sid = msg[1], msg[2]
+        else:
+            sid = msg[1]
+        slot = self._rendering.pop((kind, sid), None)
+        if slot is None:
+            return
+        if kind == "frame":
+            slot.rendering = False
+        else:
+            slot.map_rendering = False
+        if msg[0] == "failed":
+            return
+        if kind == "frame":
+            slot.render_ms.append(msg[3])
+        self.send((kind, sid, msg[2]))
+
     def run(self) -> None:
         from server.db.engine import make_engine
-        from server.live.frames import FrameRenderer
         from server.study.store import DbTrialStore
 
-        self.renderer = FrameRenderer(self.jpeg_quality)
+        self._render_process()
         self.recorder = Recorder(DbTrialStore(make_engine(self.database_url)))
         self.recorder.start()
         threading.Thread(target=self._reader, name="shard-reader", daemon=True).start()
@@ -139,6 +182,8 @@ class Shard:
             self._drain()
             if not self._running:
                 break
+            if self._frames is None or not self._frames.alive:
+                self._render_process()
             due = t0 + n * dt_s
             now = time.monotonic()
             if now - due > 0.25:  # suspended or overloaded: restart the schedule
@@ -159,7 +204,8 @@ class Shard:
                 time.sleep(delay)
         self.recorder.stop()
         self._loader.shutdown(wait=False, cancel_futures=True)
-        self._pool.shutdown(wait=True)
+        if self._frames is not None:
+            self._frames.stop()
 
     def _send_stats(self) -> None:
         lag = np.asarray(self._lag_ms or [0.0])
@@ -284,22 +330,32 @@ class Shard:
             if out.finished:
                 self._finished(slot)
         if slot.monitored and self._map_tick and not slot.map_rendering:
-            slot.map_rendering = True
-            slot.map_seq += 1
-            job = (core.state, core.decision, core.cmd_seq, core.layout)
-            self._pool.submit(self._render_map, slot, slot.map_seq, job)
+            frames = self._render_process()
+            if frames is not None:
+                slot.map_rendering = True
+                slot.map_seq += 1
+                self._rendering[("map", slot.sid)] = slot
+                job = ("map", slot.sid, slot.map_seq, core.state, core.decision, core.cmd_seq)
+                if not frames.submit((*job, core.layout.name)):
+                    slot.map_rendering = False
         if frame_tick and slot.viewer:
             self.send(("telemetry", slot.sid, core.telemetry()))
             if slot.in_flight < FRAME_WINDOW and not slot.rendering:
-                slot.rendering = True
-                slot.in_flight += 1
-                slot.frame_seq += 1
-                job = (core.state, core.decision, core.cmd_seq, core.spec, core.layout)
-                self._pool.submit(self._render, slot, slot.frame_seq, job)
+                frames = self._render_process()
+                if frames is not None:
+                    slot.rendering = True
+                    slot.in_flight += 1
+                    slot.frame_seq += 1
+                    self._rendering[("frame", slot.sid)] = slot
+                    job = ("frame", slot.sid, slot.frame_seq, core.state, core.decision)
+                    if not frames.submit((*job, core.cmd_seq, core.spec)):
+                        slot.rendering = False
+                        slot.in_flight -= 1
 
     def _warm_up(self) -> None:
         """Build every layout's static data (distance field, path graph) before the first
-        participant needs it: the first build of a hall takes seconds, later ones ~30 ms."""
+        participant needs it: the first build of a hall takes seconds, later ones ~30 ms.
+        (The render process warms its own drawing data.)"""
         from sim.layout import list_layouts
 
         for name in list_layouts():
@@ -317,8 +373,7 @@ class Shard:
                 seed=0,
             )
             try:
-                core = SessionCore(spec)
-                self.renderer.image(core.state, core.decision, spec, core.layout)
+                SessionCore(spec)
             except Exception:
                 log.exception("shard: warming up %s failed", name)
         self.warm = True
@@ -350,31 +405,6 @@ class Shard:
         except Exception as exc:
             log.exception("shard: loading %s failed", spec.uid)
             self.send(("error", sid, f"loading the trial failed: {exc}"))
-
-    def _render(self, slot: _Slot, seq: int, job: tuple) -> None:
-        state, decision, cmd_seq, spec, layout = job
-        t = time.perf_counter()
-        try:
-            jpeg = self.renderer.render(state, decision, spec, layout)
-            header = pack_frame_header(seq, state.t_s, 0.0, cmd_seq)
-            slot.render_ms.append((time.perf_counter() - t) * 1000.0)
-            self.send(("frame", slot.sid, header + jpeg))
-        except Exception:
-            log.exception("shard: render failed")
-        finally:
-            slot.rendering = False
-
-    def _render_map(self, slot: _Slot, seq: int, job: tuple) -> None:
-        state, decision, cmd_seq, layout = job
-        try:
-            jpeg = self.renderer.render_map(state, decision, layout)
-            self.send(
-                ("map", slot.sid, pack_frame_header(seq, state.t_s, 0.0, cmd_seq, MAP_MAGIC) + jpeg)
-            )
-        except Exception:
-            log.exception("shard: map render failed")
-        finally:
-            slot.map_rendering = False
 
     def _finished(self, slot: _Slot) -> None:
         core = slot.core

@@ -12,6 +12,7 @@ CPU the machine really had.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import multiprocessing as mp
 import os
 import time
@@ -33,18 +34,20 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def _tree_cpu_s(pid: int) -> float:
-    """utime + stime (s) of a process and its live children (one level is enough here)."""
+    """utime + stime (s) of a process and its live descendants (the web process, its shards
+    and their render processes)."""
     total = 0.0
-    pids = [pid]
-    children = Path(f"/proc/{pid}/task/{pid}/children")
-    if children.exists():
-        pids += [int(c) for c in children.read_text().split()]
-    for p in pids:
+    todo = [pid]
+    while todo:
+        p = todo.pop()
         try:
             fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
         total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+        children = Path(f"/proc/{p}/task/{p}/children")
+        with contextlib.suppress(OSError):
+            todo += [int(c) for c in children.read_text().split()]
     return total
 
 
