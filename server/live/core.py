@@ -7,8 +7,10 @@ wins and the world's 0.25 s command timeout stops the robot when they stop.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -17,6 +19,8 @@ import numpy as np
 from server.live.seam import TickSample, TrialEvent, TrialSpec
 from sim.metrics import INTIMATE_M, PERSONAL_M, EntryCounter
 from sim.state import DT_S, Command, WorldState
+
+log = logging.getLogger(__name__)
 
 Status = Literal["ready", "running", "paused", "finished"]
 
@@ -229,3 +233,33 @@ class SessionCore:
             "intimate_intrusions": self.intimate.total,
             "personal_intrusions": self.personal.total,
         }
+
+
+def warm_up_cores() -> Iterator[tuple[SessionCore | None, str]]:
+    """A plain session (manual control, no pedestrians) on each packaged layout, built in
+    turn, so that a process's static data (distance fields, path graphs, render scenes) is
+    ready before the first participant needs it: the first build of a hall takes seconds,
+    later ones about 30 ms. Yields (core, layout name), core None when that layout failed
+    (logged)."""
+    from sim.layout import list_layouts
+
+    for name in list_layouts():
+        spec = TrialSpec(
+            uid="warm-up",
+            phase="learning",
+            index=0,
+            total=0,
+            block=None,
+            condition="MC",
+            haptic=False,
+            overlays=frozenset(),
+            layout=name,
+            scenario="none",
+            seed=0,
+        )
+        core: SessionCore | None = None
+        try:
+            core = SessionCore(spec)
+        except Exception:
+            log.exception("warming up %s failed", name)
+        yield core, name

@@ -172,26 +172,12 @@ def _layout(name: str) -> Any:
 
 def _warm_up(renderer: Any) -> None:
     """Build the packaged layouts' static render data before the first frame needs it."""
-    from server.live.core import SessionCore
-    from server.live.seam import TrialSpec
-    from sim.layout import list_layouts
+    from server.live.core import warm_up_cores
 
-    for name in list_layouts():
-        spec = TrialSpec(
-            uid="warm-up",
-            phase="learning",
-            index=0,
-            total=0,
-            block=None,
-            condition="MC",
-            haptic=False,
-            overlays=frozenset(),
-            layout=name,
-            scenario="none",
-            seed=0,
-        )
+    for core, name in warm_up_cores():
+        if core is None:
+            continue
         try:
-            core = SessionCore(spec)
-            renderer.image(core.state, core.decision, spec, core.layout)
+            renderer.image(core.state, core.decision, core.spec, core.layout)
         except Exception:
             log.exception("render process: warming up %s failed", name)

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from server.live.core import SessionCore
+from server.live.core import SessionCore, warm_up_cores
 from server.live.recorder import Recorder
 from server.live.renderproc import RenderProcess
 from server.live.seam import TrialSpec
@@ -353,29 +353,10 @@ class Shard:
                         slot.in_flight -= 1
 
     def _warm_up(self) -> None:
-        """Build every layout's static data (distance field, path graph) before the first
-        participant needs it: the first build of a hall takes seconds, later ones ~30 ms.
-        (The render process warms its own drawing data.)"""
-        from sim.layout import list_layouts
-
-        for name in list_layouts():
-            spec = TrialSpec(
-                uid="warm-up",
-                phase="learning",
-                index=0,
-                total=0,
-                block=None,
-                condition="MC",
-                haptic=False,
-                overlays=frozenset(),
-                layout=name,
-                scenario="none",
-                seed=0,
-            )
-            try:
-                SessionCore(spec)
-            except Exception:
-                log.exception("shard: warming up %s failed", name)
+        """Build every layout's static data before the first participant needs it (the
+        render process warms its own drawing data)."""
+        for _ in warm_up_cores():
+            pass
         self.warm = True
 
     def _send_tick(self, slot: _Slot, d) -> None:
