@@ -16,9 +16,11 @@ not reached within `time_limit_s`. Measures come from `sim.metrics` over the rec
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -153,6 +155,10 @@ def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _run_trial_args(args: tuple[Any, ...]) -> dict[str, Any]:
+    return run_trial(*args)
+
+
 def run_closed_loop(
     seeds: int = 10,
     time_limit_s: float = 90.0,
@@ -160,17 +166,30 @@ def run_closed_loop(
     controllers: tuple[str, ...] = CONTROLLERS,
     halls: tuple[str, ...] = HALLS,
     scenarios: tuple[str, ...] = SCENARIOS,
+    jobs: int | None = None,
 ) -> dict[str, Any]:
-    """All trials; the JSON object that `socnav bench assist --closed-loop` prints."""
+    """All trials; the JSON object that `socnav bench assist --closed-loop` prints.
+
+    Trials are independent (each builds its own world and assistant from the seed), so they
+    run in `jobs` processes (default: the machine's cores, at most 2); results are the same
+    as one after the other, in the same order."""
     t0 = time.perf_counter()
     out: dict[str, Any] = {"controllers": {}, "failures": []}
+    n_jobs = jobs if jobs is not None else min(2, os.cpu_count() or 1)
+    work = [
+        (h, s, seed, c, time_limit_s, params)
+        for c in controllers
+        for h in halls
+        for s in scenarios
+        for seed in range(seeds)
+    ]
+    if n_jobs > 1:
+        with ProcessPoolExecutor(n_jobs) as pool:
+            results = list(pool.map(_run_trial_args, work))
+    else:
+        results = [_run_trial_args(w) for w in work]
     for c in controllers:
-        trials = [
-            run_trial(h, s, seed, c, time_limit_s, params)
-            for h in halls
-            for s in scenarios
-            for seed in range(seeds)
-        ]
+        trials = [t for t in results if t["controller"] == c]
         out["controllers"][c] = summarise(trials)
         out["failures"] += [
             {k: t[k] for k in ("controller", "layout", "scenario", "seed")}
