@@ -209,14 +209,15 @@ def evaluate(
     # single precision for the (2M, C) arrays: about 3x faster, and its error on d^2
     # (relative 1e-7 of |p|^2 <= a few hundred m^2) is far below a millimetre of clearance
     f32 = np.float32
-    c = np.column_stack(
+    c = np.concatenate(
         [
             cones.rel_pos_m,
             cones.apex_mps,
             cones.apex_personal_mps,
-            cones.radius_intimate_m,
-            cones.radius_personal_m,
-        ]
+            cones.radius_intimate_m[:, None],
+            cones.radius_personal_m[:, None],
+        ],
+        axis=1,
     )
     c = (c if keep is None else c[keep]).astype(f32)
     m = c.shape[0]

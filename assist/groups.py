@@ -113,10 +113,11 @@ def group_discs(
         z = np.zeros((0, 2))
         return GroupDiscs((), z, np.zeros(0), z.copy())
     idx, label, starts, count = layout if layout is not None else disc_layout(members)
-    p = pos_m[idx]
-    centre = np.add.reduceat(p, starts, axis=0) / count[:, None]
-    vel = np.add.reduceat(vel_mps[idx], starts, axis=0) / count[:, None]
-    d = p - centre[label]
+    pv = np.concatenate([pos_m, vel_mps], axis=1)[idx]  # positions and velocities at once
+    mean = np.add.reduceat(pv, starts, axis=0)
+    mean /= count[:, None]
+    centre, vel = mean[:, :2], mean[:, 2:]
+    d = pv[:, :2] - centre[label]
     reach = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + radius_m[idx]
     return GroupDiscs(tuple(members), centre, np.maximum.reduceat(reach, starts), vel)
 

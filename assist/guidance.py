@@ -35,7 +35,9 @@ def rollout_path(
         th = th0 + w * t
         xs = x0 + (v / w) * (np.sin(th) - math.sin(th0))
         ys = y0 - (v / w) * (np.cos(th) - math.cos(th0))
-    out = np.column_stack([xs, ys])
+    out = np.empty((t.shape[0], 2))
+    out[:, 0] = xs
+    out[:, 1] = ys
     out.flags.writeable = False
     return out
 

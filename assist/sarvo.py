@@ -376,8 +376,8 @@ class Assistant:
         self.last_groups = groups
         regions = np.flatnonzero(groups.radius_m <= p.group_max_radius_m)
         if regions.shape[0]:
-            obs_pos = np.vstack([state.ped_pos_m, groups.centre_m[regions]])
-            obs_vel = np.vstack([state.ped_vel_mps, groups.velocity_mps[regions]])
+            obs_pos = np.concatenate([state.ped_pos_m, groups.centre_m[regions]])
+            obs_vel = np.concatenate([state.ped_vel_mps, groups.velocity_mps[regions]])
             obs_rad = np.concatenate([state.ped_radius_m, groups.radius_m[regions]])
             is_group = np.concatenate(
                 [np.zeros(state.n_pedestrians, bool), np.ones(regions.shape[0], bool)]

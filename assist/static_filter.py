@@ -51,8 +51,9 @@ class StaticFilter:
         self.step_s = step_s
         k = max(1, round(horizon_s / step_s))
         self.t_mid_s = (np.arange(k) + 0.5) * step_s
-        self._dv_max = accel_mps2 * self.t_mid_s[None, :]
-        self._dw_max = alpha_accel_radps2 * self.t_mid_s[None, :]
+        # (K, 1): steps are rows, so that the sums over steps run over long contiguous rows
+        self._dv_max = accel_mps2 * self.t_mid_s[:, None]
+        self._dw_max = alpha_accel_radps2 * self.t_mid_s[:, None]
         self._neg_dv_max = -self._dv_max
         self._neg_dw_max = -self._dw_max
         self.lookup_slack_m = lookup_slack_m
@@ -60,7 +61,7 @@ class StaticFilter:
     def _ramp(
         self, start: float, targets: np.ndarray, limit: np.ndarray, neg_limit: np.ndarray
     ) -> np.ndarray:
-        d = np.minimum(targets[:, None] - start, limit)
+        d = np.minimum(targets[None, :] - start, limit)
         np.maximum(d, neg_limit, out=d)
         d += start
         d *= self.step_s
@@ -73,11 +74,11 @@ class StaticFilter:
         omegas: np.ndarray,
         theta0: float,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Per distinct speed: step lengths (V, K); per distinct turn rate: the cos and sin of
-        the mid-step headings, (2, W, K)."""
+        """Per distinct speed: step lengths (K, V); per distinct turn rate: the cos and sin of
+        the mid-step headings, (2, K, W)."""
         ds = self._ramp(vel[0], speeds, self._dv_max, self._neg_dv_max)
         dth = self._ramp(vel[1], omegas, self._dw_max, self._neg_dw_max)
-        th = np.cumsum(dth, axis=1)
+        th = np.cumsum(dth, axis=0)
         dth *= 0.5
         th -= dth
         th += theta0
@@ -96,9 +97,9 @@ class StaticFilter:
         """Axle positions (C, K, 2) after each step for candidate commands (any values)."""
         x0, y0, th0 = pose
         ds, cs = self._steps(vel, np.asarray(cmd_v, float), np.asarray(cmd_omega, float), th0)
-        out = np.empty((*ds.shape, 2))
-        out[..., 0] = x0 + np.cumsum(ds * cs[0], axis=1)
-        out[..., 1] = y0 + np.cumsum(ds * cs[1], axis=1)
+        out = np.empty((ds.shape[1], ds.shape[0], 2))
+        out[..., 0] = (x0 + np.cumsum(ds * cs[0], axis=0)).T
+        out[..., 1] = (y0 + np.cumsum(ds * cs[1], axis=0)).T
         return out
 
     def clearance_m(
@@ -122,39 +123,39 @@ class StaticFilter:
         else:
             d0 = float(self._distance(np.array([[x0, y0]]))[0])
         ds_u, cs_u = self._steps(vel, speeds, omegas, th0)
-        bound_u = np.abs(ds_u)
-        np.cumsum(bound_u, axis=1, out=bound_u)
+        bound_u = np.abs(ds_u)  # (K, V)
+        np.cumsum(bound_u, axis=0, out=bound_u)
         np.subtract(d0, bound_u, out=bound_u)
         need_u = bound_u < self.robot_radius_m + self.lookup_slack_m
-        out = np.take(bound_u.min(axis=1), v_idx)
-        need_v = need_u.any(axis=1)
+        out = np.take(bound_u.min(axis=0), v_idx)
+        need_v = need_u.any(axis=0)
         if not need_v.any():
             out -= self.robot_radius_m
             return out
         # only the candidates whose speed needs a look-up, and only up to its last step
-        k_all = bound_u.shape[1]
-        k_max = int(np.flatnonzero(need_u.any(axis=0))[-1]) + 1
+        k_all = bound_u.shape[0]
+        k_max = int(np.flatnonzero(need_u.any(axis=1))[-1]) + 1
         rows = np.flatnonzero(np.take(need_v, v_idx))
         vr, wr = np.take(v_idx, rows), np.take(w_idx, rows)
         tail = None
         if k_max < k_all:
-            tail = np.take(bound_u[:, k_max:].min(axis=1), vr)
+            tail = np.take(bound_u[k_max:].min(axis=0), vr)
             bound_u, need_u, ds_u, cs_u = (
-                bound_u[:, :k_max],
-                need_u[:, :k_max],
-                ds_u[:, :k_max],
-                cs_u[:, :, :k_max],
+                bound_u[:k_max],
+                need_u[:k_max],
+                ds_u[:k_max],
+                cs_u[:, :k_max],
             )
-        # (2, R, K): the axle displacements x, y after each step
-        xy = np.take(cs_u, wr, axis=1)
-        xy *= np.take(ds_u, vr, axis=0)
-        np.cumsum(xy, axis=2, out=xy)
-        need = np.take(need_u, vr, axis=0)
+        # (2, K, R): the axle displacements x, y after each step
+        xy = np.take(cs_u, wr, axis=2)
+        xy *= np.take(ds_u, vr, axis=1)
+        np.cumsum(xy, axis=1, out=xy)
+        need = np.take(need_u, vr, axis=1)
         pts = xy[:, need]
         pts += ((x0,), (y0,))
-        bound = np.take(bound_u, vr, axis=0)
+        bound = np.take(bound_u, vr, axis=1)
         bound[need] = self._distance_xy(pts)
-        low = bound.min(axis=1)
+        low = bound.min(axis=0)
         if tail is not None:
             np.minimum(low, tail, out=low)
         out[rows] = low
