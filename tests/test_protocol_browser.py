@@ -87,8 +87,16 @@ def test_whole_protocol_in_the_browser():
             elif kind == "trial":
                 drive_trial(page, step["layout"], seed=len(seen) + seen[kind])
             elif kind == "questionnaire":
+                # this step's form, not the one just submitted (post-block questions are
+                # followed directly by the skill-confidence question)
+                title = (
+                    "One last question"
+                    if step["form"] == "skill_confidence"
+                    else f"Questions about block {int(step.get('block') or 0) + 1}"
+                )
+                page.get_by_role("heading", name=title).first.wait_for()
+                page.locator(f"#fs-{step['items'][0]['id']}").wait_for()
                 fieldsets = page.locator("#page fieldset")
-                fieldsets.first.wait_for()
                 for i in range(fieldsets.count()):
                     fieldsets.nth(i).locator("input[type=radio]").nth(4 - i % 3).check()
                 page.get_by_role("button", name="Continue").click()
