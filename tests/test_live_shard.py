@@ -67,3 +67,35 @@ def test_a_watched_session_keeps_its_frames_across_close_and_reopen(shard):
     second = collect(web, 2.0)
     assert second.get("opened") == 1
     assert second.get("frame", 0) >= 30 and second.get("telemetry", 0) >= 30
+
+
+def test_frames_move_to_the_ticks_the_commands_are_applied_on():
+    from server.live.core import SessionCore
+    from server.live.shard import PHASE_VOTES, _Slot
+
+    _web, child = mp.Pipe()
+    sh = Shard(child, {"tick_hz": 60, "frame_fps": 30, "jpeg_quality": 80, "database_url": ""})
+    slot = _Slot("s1", SessionCore(spec("a")))
+    assert sh.frame_every == 2 and slot.frame_phase == 0  # frames on even ticks
+
+    def frame_ticks() -> list[int]:
+        return [n for n in range(40, 50) if (n + slot.frame_phase) % sh.frame_every == 0]
+
+    seq = 0
+    for n in (0, 2, 4, 6):  # commands applied on even ticks: the frames stay there
+        seq += 1
+        slot.core.command(seq, 0.5, 0.0)
+        sh._follow_commands(slot, n)
+    assert frame_ticks() == [40, 42, 44, 46, 48]
+    for k, n in enumerate((9, 11, 13)):  # 30 Hz commands now land on odd ticks
+        assert slot.frame_phase == 0, f"moved after {k} of {PHASE_VOTES} votes"
+        seq += 1
+        slot.core.command(seq, 0.5, 0.0)
+        sh._follow_commands(slot, n)
+        sh._follow_commands(slot, n + 1)  # no new command on the next tick: no vote
+    assert frame_ticks() == [41, 43, 45, 47, 49]
+    # one command on the old phase does not move them back
+    seq += 1
+    slot.core.command(seq, 0.5, 0.0)
+    sh._follow_commands(slot, 16)
+    assert frame_ticks() == [41, 43, 45, 47, 49]

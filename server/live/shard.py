@@ -17,6 +17,11 @@ n-th tick is due at t0 + n dt; lag is how late a tick starts). Frames are render
 GIL, a lower priority, so ticks stay on time when CPU is short), one at a time per session and
 only while the session has credits: at most FRAME_WINDOW frames are in flight between the
 render and the client's ack, so a slow client gets fresh frames, never stale ones.
+
+Each session's frames follow its commands' phase: with 60 Hz ticks, 30 fps and commands at
+30 Hz, commands land on ticks of one parity, and a frame rendered on that tick shows the new
+command at once instead of a tick later. After PHASE_VOTES commands in a row on the other
+parity, the session's frame ticks move there (one frame interval is one tick short then).
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ log = logging.getLogger(__name__)
 SWITCH_INTERVAL_S = 0.0005
 FRAME_WINDOW = 2
 """Frames in flight (sent, not yet acked) per session."""
+PHASE_VOTES = 3
+"""Commands in a row applied on another frame phase before a session's frames move there."""
 MAP_FPS = 10.0
 """Frame rate of the experimenter's top-down view (rendered only while someone watches)."""
 LAG_BIN_MS = 0.1
@@ -74,6 +81,10 @@ class _Slot:
     map_seq: int = 0
     map_rendering: bool = False
     render_ms: list[float] = field(default_factory=list)
+    frame_phase: int = 0
+    """Frames are due on ticks n with (n + frame_phase) % frame_every == 0."""
+    phase_votes: int = 0
+    last_cmd_seq: int = -1
 
 
 class Shard:
@@ -191,10 +202,9 @@ class Shard:
             lag_ms = (now - due) * 1000.0
             self._lag_ms.append(lag_ms)
             self.lag_hist[min(int(lag_ms / LAG_BIN_MS), LAG_BINS)] += 1
-            frame_tick = n % self.frame_every == 0
             self._map_tick = n % self.map_every == 0
             for slot in list(self.slots.values()):
-                self._tick(slot, frame_tick)
+                self._tick(slot, n)
             n += 1
             if now - last_stats >= 1.0:
                 self._send_stats()
@@ -316,9 +326,25 @@ class Shard:
         self.send(("opened", sid, core.spec.uid))
 
     # -- per tick ----------------------------------------------------------------------------
-    def _tick(self, slot: _Slot, frame_tick: bool) -> None:
+    def _follow_commands(self, slot: _Slot, n: int) -> None:
+        """Move the session's frame phase to the ticks its commands are applied on."""
+        seq = slot.core.cmd_seq
+        if seq == slot.last_cmd_seq:
+            return
+        slot.last_cmd_seq = seq
+        phase = -n % self.frame_every
+        if phase == slot.frame_phase:
+            slot.phase_votes = 0
+            return
+        slot.phase_votes += 1
+        if slot.phase_votes >= PHASE_VOTES:
+            slot.frame_phase, slot.phase_votes = phase, 0
+
+    def _tick(self, slot: _Slot, n: int) -> None:
         core = slot.core
         out = core.tick()
+        self._follow_commands(slot, n)
+        frame_tick = (n + slot.frame_phase) % self.frame_every == 0
         if out is not None:
             uid = core.spec.uid
             if out.sample is not None:
