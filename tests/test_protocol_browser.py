@@ -35,6 +35,7 @@ def drive_trial(page, layout: str, seed: int) -> float:
     page.wait_for_function("window.socnavDrive.trial.status === 'ready'", timeout=60000)
     page.keyboard.press("Space")
     page.wait_for_function("window.socnavDrive.trial.status === 'running'", timeout=20000)
+    uid = page.evaluate("window.socnavDrive.trial.uid")
     op = Operator(load_layout(layout), seed=seed)
     seq, cmd = 0, Command()
     deadline = time.monotonic() + 90
@@ -43,16 +44,19 @@ def drive_trial(page, layout: str, seed: int) -> float:
         seq += 1
         x, y = op.axes(cmd)
         got = page.evaluate(DRIVE, [x, y, seq])
-        if got["trial"]["status"] == "finished" or got["trial"].get("uid") is None:
+        trial = got["trial"]
+        if trial["status"] == "finished" or trial.get("uid") in (None, "") or trial["uid"] != uid:
             return last_t or 0.0
         tel = got["telemetry"]
+        # the page keeps the last telemetry of the trial before ("finished") until this
+        # trial's first arrives: only this trial's telemetry counts
         if tel and tel.get("status") == "running":
             obs = Observation.from_telemetry(tel)
             op.perceive(obs, cmd)
             cmd = op.command(obs.t_s)
             last_t = tel["trial_clock_s"]
-        elif tel and tel.get("status") == "finished":
-            return last_t or 0.0
+        elif last_t is not None and tel and tel.get("status") == "finished":
+            return last_t
         time.sleep(0.02)
     raise AssertionError(f"trial in {layout} not finished in 90 s wall")
 
