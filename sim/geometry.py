@@ -178,15 +178,20 @@ class DistanceField:
         out += top
         return out
 
-    def distance_at(self, x_m: float, y_m: float) -> float:
-        """`distance_m` at one point, in plain Python (cheaper than numpy for a single point)."""
+    def _cell_at(self, x_m: float, y_m: float) -> tuple[int, float, float]:
+        """(flat index of the cell's lower-left corner, fx, fy) at one point, in plain Python;
+        the point is clamped to the grid like `_cells`."""
         lim_x, lim_y, nx = self._limits
         inv = 1.0 / self.cell_m
         gx = min(max((x_m - self.origin_xy_m[0]) * inv, 0.0), lim_x)
         gy = min(max((y_m - self.origin_xy_m[1]) * inv, 0.0), lim_y)
         ix, iy = int(gx), int(gy)
-        fx, fy = gx - ix, gy - iy
-        v00, v01, d0, d1 = self._corners[iy * nx + ix].tolist()
+        return iy * nx + ix, gx - ix, gy - iy
+
+    def distance_at(self, x_m: float, y_m: float) -> float:
+        """`distance_m` at one point, in plain Python (cheaper than numpy for a single point)."""
+        k, fx, fy = self._cell_at(x_m, y_m)
+        v00, v01, d0, d1 = self._corners[k].tolist()
         top = v00 + d0 * fx
         return top + (v01 + d1 * fx - top) * fy
 
@@ -198,13 +203,8 @@ class DistanceField:
     def at(self, x_m: float, y_m: float) -> tuple[float, float, float]:
         """(distance, grad_x, grad_y) at one point, in plain Python (cheaper than numpy for a
         single point)."""
-        lim_x, lim_y, nx = self._limits
-        inv = 1.0 / self.cell_m
-        gx = min(max((x_m - self.origin_xy_m[0]) * inv, 0.0), lim_x)
-        gy = min(max((y_m - self.origin_xy_m[1]) * inv, 0.0), lim_y)
-        ix, iy = int(gx), int(gy)
-        fx, fy = gx - ix, gy - iy
-        k = iy * nx + ix
+        k, fx, fy = self._cell_at(x_m, y_m)
+        nx = self._limits[2]
         st = self._stacked
         a, b, c, e = (
             st[k].tolist(),
