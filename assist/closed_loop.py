@@ -10,8 +10,14 @@ more than 0.75 m off the path; no avoidance of people). The robot executes:
   margin against each pedestrian's radius) and the operator's command as preferred velocity,
   both mapped by SA-RVO's velocity map; the result is turned back into (v, omega) by the same
   map and, since ORCA here sees only people, passed through the same static pre-filter.
-Every trial: the three scenarios x both halls x `seeds` seeds; a trial fails when the goal is
-not reached within `time_limit_s`. Measures come from `sim.metrics` over the recorded states.
+Every trial: the three scenarios x both halls x `seeds` seeds (from `first_seed`); a trial
+fails when the goal is not reached within `time_limit_s`. Measures come from `sim.metrics` over
+the recorded states, per controller and per scenario.
+
+A reference for the intrusion counts (`standing_reference`): the robot held at its start pose
+for as long as the unassisted trial of the same hall, scenario and seed took. The simulated
+people react to the robot as to a person, and still walk into its intimate space; what a robot
+standing still at the start gets is what people alone cause over that time.
 """
 
 from __future__ import annotations
@@ -138,6 +144,24 @@ def run_trial(
     }
 
 
+def standing_reference(layout: str, scenario: str, seed: int, duration_s: float) -> dict[str, Any]:
+    """Intrusions of a robot held at its start pose for `duration_s` (people alone)."""
+    world = World()
+    states = [world.reset(layout, scenario, seed)]
+    stop = Command(0.0, 0.0)
+    for _ in range(round(duration_s * 60)):
+        states.append(world.step(stop))
+    traj = Trajectory.from_states(states)
+    return {
+        "layout": layout,
+        "scenario": scenario,
+        "seed": seed,
+        "seconds": states[-1].t_s,
+        "intimate_intrusions": intrusions(traj, INTIMATE_M),
+        "personal_intrusions": intrusions(traj, PERSONAL_M),
+    }
+
+
 def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
     """Per-controller means per trial, success rate and median time to goal."""
     n = len(trials)
@@ -159,6 +183,29 @@ def _run_trial_args(args: tuple[Any, ...]) -> dict[str, Any]:
     return run_trial(*args)
 
 
+def _standing_args(args: tuple[Any, ...]) -> dict[str, Any]:
+    return standing_reference(*args)
+
+
+def _by_scenario(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """The headline measures per scenario (both halls together)."""
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(t["scenario"] for t in trials):
+        s = summarise([t for t in trials if t["scenario"] == name])
+        out[name] = {
+            k: s[k]
+            for k in (
+                "trials",
+                "intimate_intrusions_per_trial",
+                "personal_intrusions_per_trial",
+                "pedestrian_collisions_total",
+                "success_rate",
+                "time_to_goal_s_median",
+            )
+        }
+    return out
+
+
 def run_closed_loop(
     seeds: int = 10,
     time_limit_s: float = 90.0,
@@ -167,12 +214,15 @@ def run_closed_loop(
     halls: tuple[str, ...] = HALLS,
     scenarios: tuple[str, ...] = SCENARIOS,
     jobs: int | None = None,
+    first_seed: int = 0,
 ) -> dict[str, Any]:
     """All trials; the JSON object that `socnav bench assist --closed-loop` prints.
 
-    Trials are independent (each builds its own world and assistant from the seed), so they
-    run in `jobs` processes (default: the machine's cores, at most 2); results are the same
-    as one after the other, in the same order."""
+    Seeds `first_seed` .. `first_seed + seeds - 1` (other seeds give held-out runs: the
+    defaults were tuned on seeds 0-9). Trials are independent (each builds its own world and
+    assistant from the seed), so they run in `jobs` processes (default: the machine's cores,
+    at most 2); results are the same as one after the other, in the same order. With the
+    unassisted controller among `controllers`, `standing_reference` is added (module notes)."""
     t0 = time.perf_counter()
     out: dict[str, Any] = {"controllers": {}, "failures": []}
     n_jobs = jobs if jobs is not None else min(2, os.cpu_count() or 1)
@@ -181,16 +231,26 @@ def run_closed_loop(
         for c in controllers
         for h in halls
         for s in scenarios
-        for seed in range(seeds)
+        for seed in range(first_seed, first_seed + seeds)
     ]
-    if n_jobs > 1:
-        with ProcessPoolExecutor(n_jobs) as pool:
-            results = list(pool.map(_run_trial_args, work))
-    else:
-        results = [_run_trial_args(w) for w in work]
+    pool = ProcessPoolExecutor(n_jobs) if n_jobs > 1 else None
+    run = pool.map if pool is not None else map
+    try:
+        results = list(run(_run_trial_args, work))
+        unassisted = [t for t in results if t["controller"] == "unassisted"]
+        standing = list(
+            run(
+                _standing_args,
+                [(t["layout"], t["scenario"], t["seed"], t["time_s"]) for t in unassisted],
+            )
+        )
+    finally:
+        if pool is not None:
+            pool.shutdown()
     for c in controllers:
         trials = [t for t in results if t["controller"] == c]
         out["controllers"][c] = summarise(trials)
+        out["controllers"][c]["by_scenario"] = _by_scenario(trials)
         out["failures"] += [
             {k: t[k] for k in ("controller", "layout", "scenario", "seed")}
             for t in trials
@@ -204,7 +264,25 @@ def run_closed_loop(
         )
     if un and sa and un["time_to_goal_s_median"] and sa["time_to_goal_s_median"]:
         out["sarvo_time_ratio"] = sa["time_to_goal_s_median"] / un["time_to_goal_s_median"]
+    if standing:
+        n = len(standing)
+        ref: dict[str, Any] = {
+            "what": "robot held at its start pose for the unassisted trial's time",
+            "trials": n,
+            "intimate_intrusions_per_trial": sum(t["intimate_intrusions"] for t in standing) / n,
+            "personal_intrusions_per_trial": sum(t["personal_intrusions"] for t in standing) / n,
+        }
+        if un and un["intimate_intrusions_per_trial"] > 0:
+            ref["intimate_reduction"] = 1.0 - (
+                ref["intimate_intrusions_per_trial"] / un["intimate_intrusions_per_trial"]
+            )
+        ref["by_scenario"] = {}
+        for name in dict.fromkeys(t["scenario"] for t in standing):
+            group = [t["intimate_intrusions"] for t in standing if t["scenario"] == name]
+            ref["by_scenario"][name] = {"intimate_intrusions_per_trial": sum(group) / len(group)}
+        out["standing_reference"] = ref
     out["seeds"] = seeds
+    out["first_seed"] = first_seed
     out["time_limit_s"] = time_limit_s
     out["metrics"] = "sim.metrics (entry events with 0.1 m exit hysteresis; contact edges)"
     out["wall_s"] = time.perf_counter() - t0

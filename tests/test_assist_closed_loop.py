@@ -35,3 +35,43 @@ def test_trials_in_two_processes_give_the_same_results():
     a, b = one["controllers"]["unassisted"], two["controllers"]["unassisted"]
     a.pop("controller_ms_mean"), b.pop("controller_ms_mean")
     assert a == b and one["failures"] == two["failures"]
+
+
+@pytest.mark.slow
+def test_people_walk_into_a_robot_that_stands_at_the_start():
+    """The reference behind the intrusion targets: in the approach scenario people walk up to
+    the robot's start, and a robot standing there is entered without moving."""
+    from assist.closed_loop import standing_reference
+
+    r = standing_reference("hall-a", "approach", 1, 18.0)
+    assert abs(r["seconds"] - 18.0) < 1e-9
+    assert r["intimate_intrusions"] >= 1 and r["personal_intrusions"] >= r["intimate_intrusions"]
+    none = standing_reference("hall-a", "none", 0, 5.0)
+    assert none["intimate_intrusions"] == 0 and none["personal_intrusions"] == 0
+
+
+@pytest.mark.slow
+def test_closed_loop_from_a_first_seed_with_scenarios_and_the_standing_reference():
+    from assist.closed_loop import run_closed_loop, run_trial
+
+    out = run_closed_loop(
+        seeds=1,
+        first_seed=3,
+        time_limit_s=30.0,
+        controllers=("unassisted",),
+        halls=("hall-a",),
+        scenarios=("approach", "crossing"),
+        jobs=1,
+    )
+    assert out["first_seed"] == 3 and out["seeds"] == 1
+    un = out["controllers"]["unassisted"]
+    assert set(un["by_scenario"]) == {"approach", "crossing"}
+    alone = run_trial("hall-a", "crossing", 3, "unassisted", time_limit_s=30.0)
+    crossing = un["by_scenario"]["crossing"]
+    assert crossing["trials"] == 1
+    assert crossing["intimate_intrusions_per_trial"] == alone["intimate_intrusions"]
+    assert crossing["time_to_goal_s_median"] == alone["time_s"]
+    ref = out["standing_reference"]
+    assert ref["trials"] == 2 and set(ref["by_scenario"]) == {"approach", "crossing"}
+    expected = 1.0 - ref["intimate_intrusions_per_trial"] / un["intimate_intrusions_per_trial"]
+    assert abs(ref["intimate_reduction"] - expected) < 1e-12

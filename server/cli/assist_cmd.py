@@ -54,6 +54,9 @@ def bench_assist(
         False, "--closed-loop", help="Closed-loop trials instead of decide() timings."
     ),
     seeds: int = typer.Option(10, "--seeds", min=1, help="Seeds per scenario (closed loop)."),
+    first_seed: int = typer.Option(
+        0, "--first-seed", min=0, help="First seed (closed loop; defaults were tuned on 0-9)."
+    ),
     time_limit_s: float = typer.Option(
         90.0, "--time-limit", min=1.0, help="Seconds per trial before it counts as a failure."
     ),
@@ -64,7 +67,7 @@ def bench_assist(
     if closed_loop:
         from assist.closed_loop import run_closed_loop
 
-        print_json(run_closed_loop(seeds=seeds, time_limit_s=time_limit_s))
+        print_json(run_closed_loop(seeds=seeds, time_limit_s=time_limit_s, first_seed=first_seed))
     else:
         from assist.bench import run_timing
 
