@@ -188,6 +188,8 @@ def test_dashboard_end_to_end(tmp_path):
         page.get_by_role("link", name=code).click()
         fam = page.locator("#trials tbody tr[data-status=completed]").first
         uid = fam.get_attribute("data-uid")
+        # how close to real time it ran (sim seconds per wall second), stored by the shard
+        expect(fam).to_contain_text(re.compile(r"\d\.\d\d×"))
         fam.get_by_role("button", name="Invalidate").click()
         dialog = page.locator("dialog.reason-dialog")
         expect(dialog).to_be_visible()

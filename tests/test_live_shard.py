@@ -99,3 +99,32 @@ def test_frames_move_to_the_ticks_the_commands_are_applied_on():
     slot.core.command(seq, 0.5, 0.0)
     sh._follow_commands(slot, 16)
     assert frame_ticks() == [41, 43, 45, 47, 49]
+
+
+def test_the_run_clock_tells_slow_motion_from_real_time_and_skips_pauses():
+    from server.live.shard import RunClock
+    from sim.state import DT_S
+
+    real = RunClock()
+    for k in range(61):
+        real.running_tick(100.0 + k * DT_S, DT_S)
+    assert real.summary() == {"sim_s": 1.0, "wall_s": 1.0, "realtime_factor": 1.0}
+
+    slow = RunClock()  # every tick took two periods: the trial ran at half speed
+    for k in range(61):
+        slow.running_tick(k * 2 * DT_S, DT_S)
+    assert slow.summary()["realtime_factor"] == 0.5
+
+    paused = RunClock()  # 1 s running, a 30 s pause, 1 s running: 2 s of each
+    for k in range(61):
+        paused.running_tick(k * DT_S, DT_S)
+    paused.interrupted()
+    for k in range(61):
+        paused.running_tick(31.0 + k * DT_S, DT_S)
+    assert paused.summary() == {"sim_s": 2.0, "wall_s": 2.0, "realtime_factor": 1.0}
+
+    fast = RunClock()  # a pilot at time_scale 10: ten ticks per period is real time for it
+    for k in range(61):
+        fast.running_tick(k * DT_S / 10, DT_S)
+    assert fast.summary(time_scale=10.0)["realtime_factor"] == 1.0
+    assert RunClock().summary()["realtime_factor"] == 1.0  # a trial ended at its start

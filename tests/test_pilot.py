@@ -288,3 +288,28 @@ def test_pilot_short_study_on_postgres(tmp_path, pg_databases):
         )
     _check_pilot(r, 2, 1 + 6)
     _analyze_and_check(db_url, SHORT_STUDY, tmp_path / "results", 2)
+    _check_realtime(db_url, 2 * (1 + 6))
+
+
+def _check_realtime(db_url: str, trials: int) -> None:
+    """Every completed trial stored how close to real time (here: to speed 10) it ran."""
+    from sqlalchemy import select
+
+    from server.db.engine import make_engine
+    from server.db.models import Trial
+
+    engine = make_engine(db_url)
+    try:
+        with engine.connect() as c:
+            rows = c.execute(select(Trial.metrics).where(Trial.status == "completed")).all()
+    finally:
+        engine.dispose()
+    assert len(rows) == trials
+    timed = 0
+    for (m,) in rows:
+        rt = m["realtime"]
+        assert 0.0 < rt["realtime_factor"] <= 1.2 and rt["wall_s"] > 0.0
+        if m.get("trial_time_s"):  # familiarization ends on "ready", without the measure
+            assert abs(rt["sim_s"] - m["trial_time_s"]) < 0.05
+            timed += 1
+    assert timed >= trials - 2  # all but the two familiarizations

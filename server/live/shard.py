@@ -42,6 +42,7 @@ from server.live.core import SessionCore, warm_up_cores
 from server.live.recorder import Recorder
 from server.live.renderproc import RenderProcess
 from server.live.seam import TrialSpec
+from sim.state import DT_S
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +68,41 @@ def hist_percentile_ms(hist: np.ndarray, q: float) -> float | None:
 
 
 @dataclass
+class RunClock:
+    """Wall-clock time over a trial's running ticks, against the sim time they advanced.
+
+    An overloaded machine does not catch up missed ticks (the schedule restarts), so the trial
+    runs in slow motion: the participant saw people and robot move slower than real time. The
+    ratio is stored with the trial's metrics (`realtime`), so that such trials can be found.
+    Pauses (the page gone) do not count: the clock restarts at the next running tick."""
+
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    _last_s: float | None = None
+
+    def running_tick(self, now_s: float, dt_s: float) -> None:
+        """A tick that advanced a running trial by `dt_s` of sim time, at wall time `now_s`."""
+        if self._last_s is not None:
+            self.wall_s += now_s - self._last_s
+            self.sim_s += dt_s
+        self._last_s = now_s
+
+    def interrupted(self) -> None:
+        """A tick that did not run the trial (paused, ready, finished)."""
+        self._last_s = None
+
+    def summary(self, time_scale: float = 1.0) -> dict[str, float]:
+        """`sim_s`, `wall_s` and `realtime_factor` = sim / (wall x time_scale): 1.0 at
+        real time (or at the pilots' `time_scale`), 0.5 when the trial ran at half speed."""
+        factor = self.sim_s / (self.wall_s * time_scale) if self.wall_s > 0 else 1.0
+        return {
+            "sim_s": round(self.sim_s, 3),
+            "wall_s": round(self.wall_s, 3),
+            "realtime_factor": round(factor, 3),
+        }
+
+
+@dataclass
 class _Slot:
     sid: str
     core: SessionCore
@@ -85,6 +121,7 @@ class _Slot:
     """Frames are due on ticks n with (n + frame_phase) % frame_every == 0."""
     phase_votes: int = 0
     last_cmd_seq: int = -1
+    run_clock: RunClock = field(default_factory=RunClock)
 
 
 class Shard:
@@ -95,6 +132,7 @@ class Shard:
         # With time_scale > 1 (simulated pilots) ticks run faster than real time; frames and
         # the map view keep their wall-clock rates.
         scale = float(config.get("time_scale", 1.0))
+        self.time_scale = scale
         self.tick_hz = float(config["tick_hz"]) * scale
         self.frame_every = max(1, round(self.tick_hz / float(config["frame_fps"])))
         self.map_every = max(1, round(self.tick_hz / MAP_FPS))
@@ -204,7 +242,7 @@ class Shard:
             self.lag_hist[min(int(lag_ms / LAG_BIN_MS), LAG_BINS)] += 1
             self._map_tick = n % self.map_every == 0
             for slot in list(self.slots.values()):
-                self._tick(slot, n)
+                self._tick(slot, n, now)
             n += 1
             if now - last_stats >= 1.0:
                 self._send_stats()
@@ -340,9 +378,14 @@ class Shard:
         if slot.phase_votes >= PHASE_VOTES:
             slot.frame_phase, slot.phase_votes = phase, 0
 
-    def _tick(self, slot: _Slot, n: int) -> None:
+    def _tick(self, slot: _Slot, n: int, now_s: float) -> None:
         core = slot.core
+        running = core.status == "running"
         out = core.tick()
+        if running and out is not None:
+            slot.run_clock.running_tick(now_s, DT_S)
+        else:
+            slot.run_clock.interrupted()
         self._follow_commands(slot, n)
         frame_tick = (n + slot.frame_phase) % self.frame_every == 0
         if out is not None:
@@ -416,6 +459,7 @@ class Shard:
     def _finished(self, slot: _Slot) -> None:
         core = slot.core
         uid = core.spec.uid
+        realtime = slot.run_clock.summary(self.time_scale)
 
         # Metrics are computed in the writer thread, after the last samples are durable, so
         # the tick loop does not pause for them.
@@ -425,6 +469,7 @@ class Shard:
             except Exception as exc:  # the trial still ends; its samples are stored
                 log.exception("shard: metrics of %s failed", uid)
                 metrics = {"metrics_error": f"{type(exc).__name__}: {exc}"}
+            metrics["realtime"] = realtime
             self.send(("finished", slot.sid, uid, metrics))
 
         self.recorder.flush_then(uid, report)

@@ -452,6 +452,26 @@ const METRIC_COLUMNS = [
   ["mean_disagreement", "disagr.", 2],
 ];
 
+// A trial whose sim ran slower than this share of real time (an overloaded server) is marked:
+// the participant saw the world in slow motion (metrics.realtime, see server/live/shard.py).
+const SLOW_MOTION_BELOW = 0.95;
+
+function realtimeCell(m) {
+  const f = m.realtime ? m.realtime.realtime_factor : undefined;
+  if (f === undefined) return h("td", { class: "num" }, "–");
+  const slow = f < SLOW_MOTION_BELOW;
+  return h(
+    "td",
+    {
+      class: slow ? "num warn" : "num",
+      title: slow
+        ? `The simulation ran at ${num(f, 2)}× real time: the server was overloaded and the participant saw slow motion.`
+        : "Simulated seconds per wall-clock second while the trial ran.",
+    },
+    `${num(f, 2)}×`,
+  );
+}
+
 async function participantView(id) {
   const nav = navSeq;
   const d = await api("GET", `/api/admin/participants/${id}/drilldown`);
@@ -492,6 +512,7 @@ async function participantView(id) {
       h("td", {}, statusBadge(t.status), t.reason ? h("div", { class: "reason" }, t.reason) : null),
       h("td", { class: "num" }, t.samples),
       METRIC_COLUMNS.map(([key, , digits]) => h("td", { class: "num" }, key in m ? num(m[key], digits) : "–")),
+      realtimeCell(m),
       h(
         "td",
         { class: "actions" },
@@ -552,7 +573,7 @@ async function participantView(id) {
     h("div", { class: "toolbar" }, participantActions(p, refresh).slice(1)),
     table(
       "Trials (every attempt)",
-      ["Phase", "Trial", "Block", "Condition", "Layout · scenario", "Attempt", "Status", "Samples", ...METRIC_COLUMNS.map((c) => c[1]), "Actions"],
+      ["Phase", "Trial", "Block", "Condition", "Layout · scenario", "Attempt", "Status", "Samples", ...METRIC_COLUMNS.map((c) => c[1]), "real time", "Actions"],
       trialRows,
       { id: "trials" },
     ),
