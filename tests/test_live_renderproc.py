@@ -3,11 +3,8 @@ and a shard that starts another when its render process dies."""
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import queue
-import threading
-import time
 
 import pytest
 
@@ -17,7 +14,7 @@ from server.live.jpeg import decode_jpeg
 from server.live.protocol import FRAME_HEADER, MAP_MAGIC, unpack_frame_header
 from server.live.renderproc import RENDER_NICE, RenderProcess
 from server.live.seam import TrialSpec
-from server.live.shard import Shard
+from tests.shard_helpers import collect, running_shard
 
 
 def spec(uid: str = "t1", layout: str = "hall-a") -> TrialSpec:
@@ -89,41 +86,15 @@ def test_the_render_process_runs_at_a_lower_priority(render):
 
 
 def test_a_shard_starts_another_render_process_when_its_own_dies(tmp_path):
-    from server.db.engine import upgrade
-
-    url = f"sqlite:///{tmp_path / 'shard.db'}"
-    upgrade(url)
-    web, child = mp.Pipe()
-    sh = Shard(child, {"tick_hz": 60, "frame_fps": 30, "jpeg_quality": 80, "database_url": url})
-    th = threading.Thread(target=sh.run, daemon=True)
-    th.start()
-    frames = 0
-
-    def collect(seconds: float) -> int:
-        n = 0
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            if web.poll(0.05):
-                msg = web.recv()
-                if msg[0] == "frame":
-                    n += 1
-                    web.send(("ack", "s1", int.from_bytes(msg[2][4:8], "little")))
-        return n
-
-    try:
+    with running_shard(tmp_path) as (web, sh):
         web.send(("viewer", "s1", True))
         web.send(("open", "s1", spec()))
-        frames = collect(20.0)
-        assert frames > 20
+        assert collect(web, 20.0).get("frame", 0) > 20
         first = sh._frames
         assert first is not None
         first.process.kill()
         first.process.join(5)
-        collect(1.5)  # the shard notices and waits at most a second before starting another
-        again = collect(15.0)
+        collect(web, 1.5)  # the shard notices and waits at most a second before starting another
+        again = collect(web, 15.0).get("frame", 0)
         assert sh._frames is not first and sh._frames.process.is_alive()
         assert again > 20
-    finally:
-        web.send(("stop",))
-        th.join(15)
-    assert not th.is_alive()

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import multiprocessing as mp
-import threading
-import time
 
 import pytest
 
 from server.live.seam import TrialSpec
 from server.live.shard import Shard
+from tests.shard_helpers import collect, running_shard
 
 
 def spec(uid: str) -> TrialSpec:
@@ -30,29 +29,8 @@ def spec(uid: str) -> TrialSpec:
 
 @pytest.fixture
 def shard(tmp_path):
-    from server.db.engine import upgrade
-
-    url = f"sqlite:///{tmp_path / 'shard.db'}"
-    upgrade(url)
-    web, child = mp.Pipe()
-    sh = Shard(child, {"tick_hz": 60, "frame_fps": 30, "jpeg_quality": 80, "database_url": url})
-    th = threading.Thread(target=sh.run, daemon=True)
-    th.start()
-    yield web
-    web.send(("stop",))
-    th.join(10)
-
-
-def collect(web, seconds: float, ack_sid: str = "s1") -> dict[str, int]:
-    kinds: dict[str, int] = {}
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if web.poll(0.05):
-            msg = web.recv()
-            kinds[msg[0]] = kinds.get(msg[0], 0) + 1
-            if msg[0] == "frame":
-                web.send(("ack", ack_sid, int.from_bytes(msg[2][4:8], "little")))
-    return kinds
+    with running_shard(tmp_path) as (web, _sh):
+        yield web
 
 
 def test_a_watched_session_keeps_its_frames_across_close_and_reopen(shard):
