@@ -179,12 +179,10 @@ def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _run_trial_args(args: tuple[Any, ...]) -> dict[str, Any]:
-    return run_trial(*args)
-
-
-def _standing_args(args: tuple[Any, ...]) -> dict[str, Any]:
-    return standing_reference(*args)
+def _call(job: tuple[Any, ...]) -> dict[str, Any]:
+    """(function, *args) -> function(*args): one picklable job for the process pool."""
+    fn, *args = job
+    return fn(*args)
 
 
 def _by_scenario(trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -227,7 +225,7 @@ def run_closed_loop(
     out: dict[str, Any] = {"controllers": {}, "failures": []}
     n_jobs = jobs if jobs is not None else min(2, os.cpu_count() or 1)
     work = [
-        (h, s, seed, c, time_limit_s, params)
+        (run_trial, h, s, seed, c, time_limit_s, params)
         for c in controllers
         for h in halls
         for s in scenarios
@@ -236,12 +234,15 @@ def run_closed_loop(
     pool = ProcessPoolExecutor(n_jobs) if n_jobs > 1 else None
     run = pool.map if pool is not None else map
     try:
-        results = list(run(_run_trial_args, work))
+        results = list(run(_call, work))
         unassisted = [t for t in results if t["controller"] == "unassisted"]
         standing = list(
             run(
-                _standing_args,
-                [(t["layout"], t["scenario"], t["seed"], t["time_s"]) for t in unassisted],
+                _call,
+                [
+                    (standing_reference, t["layout"], t["scenario"], t["seed"], t["time_s"])
+                    for t in unassisted
+                ],
             )
         )
     finally:

@@ -178,24 +178,23 @@ class GroupTracker:
             return group_discs([], pos_m, vel_mps, radius_m)
         now = relation_matrix(pos_m, vel_mps, *self._rule).astype(np.float64)
         score = now
-        if self._t_s is not None and np.array_equal(ids, self._ids):
-            # the same pedestrians in the same order (the usual case): no re-indexing
+        if self._t_s is not None and self._ids.shape[0] > 0:
             dt = max(0.0, t_s - self._t_s)
             gain = 1.0 - np.exp(-dt / self._tau_s) if dt > 0 else 0.0
-            prev = self._score
-            score = prev + gain * (now - prev)
-        elif self._t_s is not None and self._ids.shape[0] > 0:
-            dt = max(0.0, t_s - self._t_s)
-            gain = 1.0 - np.exp(-dt / self._tau_s) if dt > 0 else 0.0
-            order = np.argsort(self._ids)
-            sorted_ids = self._ids[order]
-            pos = np.searchsorted(sorted_ids, ids)
-            pos_c = np.minimum(pos, sorted_ids.shape[0] - 1)
-            known = sorted_ids[pos_c] == ids
-            prev_idx = order[pos_c]
-            both = known[:, None] & known[None, :]
-            prev = self._score[np.ix_(prev_idx, prev_idx)]
-            score = np.where(both, prev + gain * (now - prev), now)
+            if np.array_equal(ids, self._ids):
+                # the same pedestrians in the same order (the usual case): no re-indexing
+                prev = self._score
+                score = prev + gain * (now - prev)
+            else:
+                order = np.argsort(self._ids)
+                sorted_ids = self._ids[order]
+                pos = np.searchsorted(sorted_ids, ids)
+                pos_c = np.minimum(pos, sorted_ids.shape[0] - 1)
+                known = sorted_ids[pos_c] == ids
+                prev_idx = order[pos_c]
+                both = known[:, None] & known[None, :]
+                prev = self._score[np.ix_(prev_idx, prev_idx)]
+                score = np.where(both, prev + gain * (now - prev), now)
         self._ids = np.array(ids, dtype=np.int64)
         self._score = score
         self._t_s = t_s

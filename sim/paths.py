@@ -208,11 +208,19 @@ class PathFollower:
         self.path = np.asarray(self.path, dtype=np.float64)
         self._length_m = path_length_m(self.path)
 
-    def lookahead_point(self, xy: np.ndarray) -> np.ndarray:
-        """The pursued point for a robot at `xy` (also a guidance direction for v_goal)."""
+    def advance(self, xy: np.ndarray) -> None:
+        """Move the progress to the path point closest to `xy` (never backwards)."""
         s, _ = project_on_path(self.path, np.asarray(xy, dtype=np.float64))
         self._progress_m = max(self._progress_m, s)
-        return point_at(self.path, self._progress_m + self.lookahead_m)
+
+    def point_ahead(self, ahead_m: float) -> np.ndarray:
+        """The path point `ahead_m` beyond the progress."""
+        return point_at(self.path, self._progress_m + ahead_m)
+
+    def lookahead_point(self, xy: np.ndarray) -> np.ndarray:
+        """The pursued point for a robot at `xy` (also a guidance direction for v_goal)."""
+        self.advance(xy)
+        return self.point_ahead(self.lookahead_m)
 
     def command(self, robot: RobotState, target: np.ndarray | None = None) -> Command:
         """The (v, omega) that steers `robot` onto the pursued point (or onto `target`, a
@@ -326,12 +334,11 @@ class ReplanningOperator:
         """The farthest pursued point in sight (None if none is): see the class notes."""
         f = self._follower
         assert f is not None
-        s, _ = project_on_path(f.path, xy)
-        f._progress_m = max(f._progress_m, s)
+        f.advance(xy)
         sdf = distance_field(self.layout)
         need = min(radius_m + self.sight_margin_m, float(sdf.distance_m(xy[None])[0]))
         for ahead in (f.lookahead_m, 0.75, 0.5, 0.25):
-            target = point_at(f.path, f._progress_m + ahead)
+            target = f.point_ahead(ahead)
             if _visible(sdf, xy, target, need)[0]:
                 return target
         return None

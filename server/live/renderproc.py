@@ -104,6 +104,7 @@ class RenderProcess:
 def render_main(conn: Connection, jpeg_quality: int, workers: int, nice: int) -> None:
     """Entry point of a render process: render jobs until ("stop",) or the pipe closes."""
     from server.live.frames import FrameRenderer
+    from sim.layout import load_layout
 
     logging.basicConfig(level=logging.WARNING)
     if nice:
@@ -124,10 +125,10 @@ def render_main(conn: Connection, jpeg_quality: int, workers: int, nice: int) ->
         t = time.perf_counter()
         try:
             if kind == "frame":
-                jpeg = renderer.render(state, decision, what, _layout(what.layout))
+                jpeg = renderer.render(state, decision, what, load_layout(what.layout))
                 header = pack_frame_header(seq, state.t_s, 0.0, cmd_seq)
             else:
-                jpeg = renderer.render_map(state, decision, _layout(what))
+                jpeg = renderer.render_map(state, decision, load_layout(what))
                 header = pack_frame_header(seq, state.t_s, 0.0, cmd_seq, MAP_MAGIC)
             send((kind, sid, header + jpeg, (time.perf_counter() - t) * 1000.0))
         except (BrokenPipeError, OSError):
@@ -162,12 +163,6 @@ def render_main(conn: Connection, jpeg_quality: int, workers: int, nice: int) ->
         jobs.put(None)
     for th in threads:
         th.join(timeout=5)
-
-
-def _layout(name: str) -> Any:
-    from sim.layout import load_layout
-
-    return load_layout(name)
 
 
 def _warm_up(renderer: Any) -> None:

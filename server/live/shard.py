@@ -109,13 +109,11 @@ class _Slot:
     frame_seq: int = 0
     acked_seq: int = 0
     in_flight: int = 0
-    rendering: bool = False
     viewer: bool = False
     tick_seq: int = 0
     monitored: bool = False
     device: bool = False
     map_seq: int = 0
-    map_rendering: bool = False
     render_ms: list[float] = field(default_factory=list)
     frame_phase: int = 0
     """Frames are due on ticks n with (n + frame_phase) % frame_every == 0."""
@@ -146,7 +144,8 @@ class Shard:
         self._frames: RenderProcess | None = None
         self._frames_started_s = -1e9
         self._rendering: dict[tuple[str, str], _Slot] = {}
-        """(kind, sid) -> the slot whose frame or map is being rendered."""
+        """(kind, sid) -> the slot whose frame or map is being rendered (one of each kind per
+        session at a time; `_rendering_for`). Set by the tick loop, emptied by the results."""
         self._lag_ms: list[float] = []
         self.lag_hist = np.zeros(LAG_BINS + 1, dtype=np.int64)
         self._opening: dict[str, str] = {}
@@ -188,7 +187,6 @@ class Shard:
             # jobs in flight are lost: nothing is being rendered, nothing is in flight
             self._rendering.clear()
             for slot in self.slots.values():
-                slot.rendering = slot.map_rendering = False
                 slot.in_flight, slot.acked_seq = 0, slot.frame_seq
         self._frames_started_s = now
         self._frames = RenderProcess(self.jpeg_quality, self._frame_workers, self._rendered)
@@ -202,13 +200,7 @@ class Shard:
         else:
             sid = msg[1]
         slot = self._rendering.pop((kind, sid), None)
-        if slot is None:
-            return
-        if kind == "frame":
-            slot.rendering = False
-        else:
-            slot.map_rendering = False
-        if msg[0] == "failed":
+        if slot is None or msg[0] == "failed":
             return
         if kind == "frame":
             slot.render_ms.append(msg[3])
@@ -231,8 +223,7 @@ class Shard:
             self._drain()
             if not self._running:
                 break
-            if self._frames is None or not self._frames.alive:
-                self._render_process()
+            self._render_process()
             due = t0 + n * dt_s
             now = time.monotonic()
             if now - due > 0.25:  # suspended or overloaded: restart the schedule
@@ -398,28 +389,37 @@ class Shard:
                 self._send_tick(slot, out.decision)
             if out.finished:
                 self._finished(slot)
-        if slot.monitored and self._map_tick and not slot.map_rendering:
+        if slot.monitored and self._map_tick and not self._rendering_for("map", slot):
             frames = self._render_process()
             if frames is not None:
-                slot.map_rendering = True
                 slot.map_seq += 1
-                self._rendering[("map", slot.sid)] = slot
                 job = ("map", slot.sid, slot.map_seq, core.state, core.decision, core.cmd_seq)
-                if not frames.submit((*job, core.layout.name)):
-                    slot.map_rendering = False
+                self._submit(frames, slot, (*job, core.layout.name))
         if frame_tick and slot.viewer:
             self.send(("telemetry", slot.sid, core.telemetry()))
-            if slot.in_flight < FRAME_WINDOW and not slot.rendering:
+            if slot.in_flight < FRAME_WINDOW and not self._rendering_for("frame", slot):
                 frames = self._render_process()
                 if frames is not None:
-                    slot.rendering = True
                     slot.in_flight += 1
                     slot.frame_seq += 1
-                    self._rendering[("frame", slot.sid)] = slot
                     job = ("frame", slot.sid, slot.frame_seq, core.state, core.decision)
-                    if not frames.submit((*job, core.cmd_seq, core.spec)):
-                        slot.rendering = False
+                    if not self._submit(frames, slot, (*job, core.cmd_seq, core.spec)):
                         slot.in_flight -= 1
+
+    def _rendering_for(self, kind: str, slot: _Slot) -> bool:
+        """Whether this slot's frame (or map) is being rendered now."""
+        return self._rendering.get((kind, slot.sid)) is slot
+
+    def _submit(self, frames: RenderProcess, slot: _Slot, job: tuple) -> bool:
+        """Hand a ("frame" | "map", sid, ...) job to the render process; False if it was not
+        taken (then nothing is being rendered for it)."""
+        key = (job[0], slot.sid)
+        self._rendering[key] = slot
+        if frames.submit(job):
+            return True
+        if self._rendering.get(key) is slot:
+            self._rendering.pop(key, None)
+        return False
 
     def _warm_up(self) -> None:
         """Build every layout's static data before the first participant needs it (the
