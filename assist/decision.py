@@ -31,7 +31,8 @@ class VelocitySpace:
 
     Floor frame, m/s, measured at the robot's control point `origin_m` (x, y). Row m of the
     (M, ...) arrays is one obstacle disc (a pedestrian or a detected group, `is_group`):
-    - `apex_mps`: the cone's apex (1 - alpha) v_A + alpha v_B;
+    - `apex_mps`: the cone's apex: (1 - alpha) v_A + alpha v_B for the intimate cones, the
+      personal cones' own apex in the personal tier (`AssistParams.personal_apex`);
     - `left_dir`, `right_dir`: unit directions of the cone's edges from the apex;
     - `rel_pos_m`, `radius_m`: the disc relative to the robot and its combined radius for the
       tier used (the cone is truncated at the disc of centre rel_pos / T, radius R / T);

@@ -7,8 +7,10 @@ value chosen with `socnav bench assist --closed-loop` (docs/assist.md says why).
 
 from __future__ import annotations
 
+import json
 import math
-from functools import cached_property
+from functools import cache, cached_property
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -146,10 +148,11 @@ class AssistParams(BaseModel):
         "render; identical while u_op is steady, and no lag (no force) in free space.",
     )
     w3: float = Field(0.3, ge=0, description="Weight of |v - v_goal|^2 (goal, tuned).")
-    stuck_after_s: float = Field(
+    stuck_after_s: float | None = Field(
         2.0,
         gt=0,
-        description="Deadlock escape (beyond the paper): after this long standing while the "
+        description="Deadlock escape (beyond the paper; None: none): after this long standing "
+        "while the "
         "operator asks to drive, the robot heads back onto the goal path for escape_s "
         "(tuned; VO methods stall in front of a "
         "table corner, where stop is the allowed command nearest to any forward target, or "
@@ -178,10 +181,11 @@ class AssistParams(BaseModel):
     group_heading_min_speed_mps: float = Field(
         0.1, ge=0, description="Headings only count above this speed (SPENCER)."
     )
-    group_max_radius_m: float = Field(
+    group_max_radius_m: float | None = Field(
         2.0,
         gt=0,
-        description="Clusters whose enclosing disc is larger are not group regions (tuned): "
+        description="Clusters whose enclosing disc is larger are not group regions (tuned; "
+        "None: every cluster is one, as SPENCER's rule alone): "
         "single linkage chains whole streams of people walking the same way; a stream may "
         "be crossed through its gaps, so only its members' own cones apply.",
     )
@@ -243,6 +247,29 @@ class AssistParams(BaseModel):
     def n_grid_candidates(self) -> int:
         """Samples of the (v, omega) grid; the operator's command and two more are added."""
         return self.n_speeds * self.n_omegas
+
+
+PRESETS_DIR = Path(__file__).parent / "presets"
+PRESETS = ("default", *sorted(p.stem for p in PRESETS_DIR.glob("*.json")))
+"""Named parameter sets: "default" (the fields' defaults) and the files in assist/presets/
+("paper": the paper's assistant as literally as it is defined; docs/assist.md)."""
+
+
+@cache
+def preset_overrides(name: str) -> dict[str, Any]:
+    """The field values a preset sets (empty for "default"); an unknown name lists the known."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown assistant preset {name!r}; known: {', '.join(PRESETS)}")
+    if name == "default":
+        return {}
+    data = json.loads((PRESETS_DIR / f"{name}.json").read_text())
+    parse_params(data, f"assist/presets/{name}.json")
+    return data
+
+
+def preset_params(name: str, overrides: dict[str, Any] | None = None) -> AssistParams:
+    """A preset with `overrides` on top (a study's `assistance`, the haptic gain)."""
+    return parse_params({**preset_overrides(name), **(overrides or {})}, f"preset {name!r}")
 
 
 def parse_params(data: dict[str, Any] | None, source: str = "params") -> AssistParams:

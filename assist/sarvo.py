@@ -60,14 +60,15 @@ def _velocity_space(
     goal_v: np.ndarray,
     horizon_s: float,
 ) -> tuple:
-    """The values of one decision's `VelocitySpace` (the cones of the tier used, the safe
-    set, the chosen, operator's and goal velocities)."""
+    """The values of one decision's `VelocitySpace` (the cones of the tier used, with that
+    tier's apex and horizon; the safe set, the chosen, operator's and goal velocities)."""
     personal = tier == "personal"
     radius = all_cones.radius_personal_m if personal else all_cones.radius_intimate_m
+    apex = all_cones.apex_personal_mps if personal else all_cones.apex_mps
     left, right = cn.cone_edges(all_cones, "personal" if personal else "intimate")
     return (
         (float(origin[0]), float(origin[1])),
-        _readonly(all_cones.apex_mps),
+        _readonly(apex),
         _readonly(left),
         _readonly(right),
         _readonly(all_cones.rel_pos_m),
@@ -223,7 +224,7 @@ class Assistant:
             self._goal_cmd_key = key
         return self._goal_cmd
 
-    def _stalled(self, state: WorldState, u: Command) -> bool:
+    def stalled(self, state: WorldState, u: Command) -> bool:
         """The deadlock escape: after `stuck_after_s` of standing while the operator asks to
         drive, the robot steers back onto the goal path for `escape_s`; then the operator's
         intent rules again."""
@@ -240,15 +241,59 @@ class Assistant:
             return False
         if self._stuck_since_s is None:
             self._stuck_since_s = t
-        elif t - self._stuck_since_s >= p.stuck_after_s:
+        elif p.stuck_after_s is not None and t - self._stuck_since_s >= p.stuck_after_s:
             self._escape_since_s, self._escape_until_s = t, t + p.escape_s
             self._stuck_since_s = None
             return True
         return False
 
-    def static_safe_nearest(self, state: WorldState, command: Command) -> Command:
+    def escape_target(self, state: WorldState) -> Command:
+        """The deadlock escape's target: the command towards the goal path's point
+        `escape_lookahead_m` beyond the closest one."""
+        r = state.robot
+        to_path = self._goal.velocity_to_path(
+            np.array([r.x_m, r.y_m]), self.params.escape_lookahead_m
+        )
+        return Command(
+            *self.velocity_map.command_for(float(to_path[0]), float(to_path[1]), r.theta_rad)
+        )
+
+    def preferred_velocity(self, state: WorldState, u_op: Command) -> tuple[np.ndarray, bool]:
+        """The 2D velocity (m/s) SA-RVO steers for before any constraint, and whether the
+        deadlock escape runs: the escape's target while it does, else the minimiser of eq. 2's
+        w1 G1 + w3 G3 (u_op blended with v_goal, in the objective's space). Advances the
+        escape's timer: one call per tick, for a peer controller instead of `decide`."""
+        p = self.params
+        r = state.robot
+        th = r.theta_rad
+        u = self.clamp(u_op)
+        goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
+        if self.stalled(state, u):
+            t = self.escape_target(state)
+            return np.asarray(self.velocity_map.world(t.v_mps, t.omega_radps, th)), True
+        total = p.w1 + p.w3
+        if total <= 0:
+            return np.asarray(self.velocity_map.world(u.v_mps, u.omega_radps, th)), False
+        a, b = p.w1 / total, p.w3 / total
+        if p.objective_space == "command":
+            g = self._goal_command(goal_v, th)
+            v, w = a * u.v_mps + b * g[0], a * u.omega_radps + b * g[1]
+            return np.asarray(self.velocity_map.world(v, w, th)), False
+        ux, uy = self.velocity_map.world(u.v_mps, u.omega_radps, th)
+        return np.array([a * float(ux) + b * goal_v[0], a * float(uy) + b * goal_v[1]]), False
+
+    def _standing(self, v_mps: np.ndarray, omega_radps: np.ndarray) -> np.ndarray:
+        """Candidates that count as standing for the deadlock escape."""
+        p = self.params
+        return (np.abs(v_mps) < 0.1 * p.v_max_mps) & (np.abs(omega_radps) < 0.2 * p.omega_max_radps)
+
+    def static_safe_nearest(
+        self, state: WorldState, command: Command, escaping: bool = False
+    ) -> Command:
         """The statically safe candidate nearest to `command` (normalised axes); the command
-        itself when it is safe. Lets a peer controller (ORCA in the bench) share the filter."""
+        itself when it is safe. While `escaping` (the deadlock escape), standing costs
+        STANDING_PENALTY as in `decide`. Lets a peer controller (ORCA in the bench) share the
+        filter and the escape."""
         p = self.params
         r = state.robot
         u = self.clamp(command)
@@ -268,6 +313,8 @@ class Assistant:
         if ok[-3]:
             return u
         d = ((cv - u.v_mps) / p.v_max_mps) ** 2 + ((cw - u.omega_radps) / p.omega_max_radps) ** 2
+        if escaping:
+            d[self._standing(cv, cw)] += STANDING_PENALTY
         k = int(np.argmin(np.where(ok, d, np.inf)))
         return Command(float(cv[k]), float(cw[k]))
 
@@ -377,7 +424,8 @@ class Assistant:
         robot_vel = np.array([alx * c_th - aly * s_th, alx * s_th + aly * c_th])
         groups = self._update_groups(state)
         self.last_groups = groups
-        regions = np.flatnonzero(groups.radius_m <= p.group_max_radius_m)
+        cap = math.inf if p.group_max_radius_m is None else p.group_max_radius_m
+        regions = np.flatnonzero(groups.radius_m <= cap)
         if regions.shape[0]:
             obs_pos = np.concatenate([state.ped_pos_m, groups.centre_m[regions]])
             obs_vel = np.concatenate([state.ped_vel_mps, groups.velocity_mps[regions]])
@@ -412,21 +460,15 @@ class Assistant:
         vpx = lx[-3] * c_th - ly[-3] * s_th
         vpy = lx[-3] * s_th + ly[-3] * c_th
         goal_v = self._goal.velocity(np.array([r.x_m, r.y_m]))
-        if self._stalled(state, u):
+        if self.stalled(state, u):
             # deadlock escape: head back onto the goal path (v_goal towards the path point
             # escape_lookahead_m ahead), standing only if nothing else is allowed. At a table
             # corner with forward statically unsafe, stop is the command nearest to any
             # forward target (the operator's, v_goal's), so the robot would wait for ever;
             # it turns towards the path instead, or backs off, and then drives on
-            to_path = self._goal.velocity_to_path(np.array([r.x_m, r.y_m]), p.escape_lookahead_m)
-            target = Command(
-                *self.velocity_map.command_for(float(to_path[0]), float(to_path[1]), th)
-            )
+            target = self.escape_target(state)
             cost = self._objective(idx, vx, vy, target, th, goal_v, 1.0, 0.0, smooth=False)
-            standing = (np.abs(cv[idx]) < 0.1 * p.v_max_mps) & (
-                np.abs(cw[idx]) < 0.2 * p.omega_max_radps
-            )
-            cost[standing] += STANDING_PENALTY
+            cost[self._standing(cv[idx], cw[idx])] += STANDING_PENALTY
         else:
             cost = self._objective(idx, vx, vy, u, th, goal_v, p.w1, p.w3)
 
@@ -450,7 +492,8 @@ class Assistant:
             else:
                 tier, allowed = "fallback", np.ones(idx.shape[0], bool)
                 assert ttc is not None
-                # the original RVO penalty: safety / ttc + |v - v_pref| (not squared)
+                # RVO's score, safety / ttc + |v - v_pref|, with the objective's square root
+                # for |v - v_pref| (the same with w1 = 1, w2 = w3 = 0; docs/assist.md step 5)
                 penalty = p.fallback_safety / np.maximum(ttc, 1e-3)
                 k = int(np.argmin(np.sqrt(cost) + penalty))
         chosen = int(idx[k])
@@ -477,7 +520,7 @@ class Assistant:
                 k,
                 (float(vpx), float(vpy)),
                 goal_v,
-                p.cone_horizon_s,
+                p.personal_horizon_s if tier == "personal" else p.cone_horizon_s,
             )
         )
         op_path = operator_path(pose, u, p.path_horizon_s, p.path_step_s)

@@ -43,7 +43,7 @@ def test_a_robot_stuck_at_a_table_corner_escapes_after_stuck_after_s():
 
 
 def test_without_the_escape_the_robot_waits_at_the_corner_for_ever():
-    a = Assistant(load_layout("hall-b"), AssistParams(stuck_after_s=1e6))
+    a = Assistant(load_layout("hall-b"), AssistParams(stuck_after_s=None))
     assert all(_standing(c) for c in _hold(a, 4.0))
 
 

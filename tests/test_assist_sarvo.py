@@ -283,6 +283,19 @@ def test_parameters_are_validated_with_the_field_named():
     assert AssistParams().n_grid_candidates + 3 >= 600
 
 
+def test_the_velocity_space_draws_the_cones_of_the_tier_used_with_their_apex():
+    """In the personal tier the picture's apexes are the personal cones' (with "own_motion":
+    the person's velocity without its approach), not the intimate cones' RVO apex."""
+    state = make_state((3.0, 6.0, 0.0), (0.8, 0.0), [[7.0, 6.0]], [[-1.0, 0.0]])
+    for apex, expected in (("own_motion", [0.0, 0.0]), ("rvo", [-0.1, 0.0])):
+        a = Assistant(load_layout("open"), AssistParams(personal_apex=apex))
+        d = a.decide(state, Command(0.8, 0.0))
+        assert d.tier == "personal"
+        # head-on at -1 m/s straight towards the robot: own_motion removes all of it;
+        # rvo: (1 - 0.5) * 0.8 + 0.5 * (-1.0) = -0.1 along x
+        assert np.allclose(d.velocity_space.apex_mps[0], expected, atol=0.02), apex
+
+
 def test_decision_fields_and_velocity_space():
     a = Assistant(load_layout("open"))
     state = make_state((3.0, 6.0, 0.0), (0.8, 0.0), [[6.0, 6.1]], [[-1.0, 0.0]])

@@ -273,3 +273,60 @@ def test_request_guard_refuses_large_bodies_before_reading(study_app):
     assert call([b"x" * 60, b"x" * 60]) == 413  # streamed, no length declared
     assert call([b"x"], headers=[(b"content-length", b"1000")]) == 413
     assert reached == [50]  # the app never saw the refused bodies
+
+
+def test_a_haptic_block_run_without_force_does_not_ask_about_the_force(
+    client, sessions, study, enrol
+):
+    """After a haptic block whose trials ran without force (the experimenter's override), the
+    questionnaire does not ask how well the forces could be anticipated: stored as missing."""
+    from server.study import protocol, service
+
+    haptic_q = lambda s: (  # noqa: E731
+        isinstance(s, protocol.QuestionnaireStep) and s.condition in ("H", "HV-T", "HV-B")
+    )
+    p = enrol(study["id"])
+    token = p["token"]
+
+    def stop(step):
+        if isinstance(step, protocol.TrialSlot) and step.phase == "testing":
+            return step.condition in ("H", "HV-T", "HV-B") and step.index % 3 == 2
+        return haptic_q(step)
+
+    fast_forward(sessions, token, stop)
+    with sessions() as db:  # the block's last trial ran without force
+        participant = db.scalar(select(Participant).where(Participant.token == token))
+        pid = participant.id
+        t = service.compute_state(db, participant).trial
+        t.metrics = {"without_force": True, "force_override": {"reason": "no Falcon"}}
+        db.commit()
+    fast_forward(sessions, token, haptic_q)
+    step = state(client, token)["step"]
+    asked = {i["id"] for i in step["items"]}
+    assert "force_anticipation" not in asked
+    assert {"ease_of_use", "intent_understanding", "cooperation"} <= asked
+    r = _post_q(client, token, step, {i: 4 for i in asked})
+    assert r.status_code == 200, r.text
+    with sessions() as db:
+        stored = dict(
+            db.execute(
+                select(QuestionnaireAnswer.item_id, QuestionnaireAnswer.value).where(
+                    QuestionnaireAnswer.participant_id == pid,
+                    QuestionnaireAnswer.step_id == step["id"],
+                )
+            ).all()
+        )
+    assert stored["force_anticipation"] is None and stored["ease_of_use"] == 4
+
+
+def test_a_haptic_block_with_force_asks_about_the_force(client, sessions, study, enrol):
+    from server.study import protocol
+
+    p = enrol(study["id"])
+    fast_forward(
+        sessions,
+        p["token"],
+        lambda s: isinstance(s, protocol.QuestionnaireStep) and s.condition == "H",
+    )
+    asked = {i["id"] for i in state(client, p["token"])["step"]["items"]}
+    assert "force_anticipation" in asked

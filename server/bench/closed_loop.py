@@ -9,7 +9,12 @@ seed share one participant. Each trial is an `Episode`; the robot executes:
 - `orca`: the velocity ORCA chooses for the robot (`server.bench.orca`).
 Every trial: the three scenarios x both halls x `seeds` seeds (from `first_seed`); a trial
 fails when the goal is not reached within `time_limit_s`. Measures come from `sim.metrics` over
-the recorded states, per controller and per scenario.
+the recorded states, per controller and per scenario: counts per trial, and rates normalised
+by exposure (per minute of trial and per 10 m of path, since assisted trials last longer),
+with time over all trials (a failure at its limit) beside the median of the successful ones.
+Each controller but `unassisted` is also compared with it seed by seed
+(`paired_vs_unassisted`: the difference of each seed's rate, mean and 95 % bootstrap CI over
+the seeds; the seeds share their participant and crowd).
 
 A reference for the intrusion counts (`standing_reference`): the robot held at its start pose
 for as long as the unassisted trial of the same hall, scenario and seed took: what people
@@ -29,6 +34,7 @@ import numpy as np
 
 from assist.params import AssistParams
 from assist.sarvo import Assistant
+from server.analysis.stats import paired_bootstrap
 from server.bench.orca import OrcaController
 from server.render.camera.params import CameraParams
 from server.trial.episode import Episode
@@ -90,6 +96,8 @@ def run_trial(
         "pedestrian_collisions": m["pedestrian_collisions"],
         "obstacle_collisions": m["obstacle_collisions"],
         "min_clearance_m": m["min_clearance_m"],
+        "path_length_m": m["path_length_m"],
+        "robot_initiated_intimate": m["intimate_intrusions_robot_initiated"],
         "controller_ms_mean": 1e3 * (control_s + ep.decide_s) / max(1, state.tick),
     }
 
@@ -113,12 +121,54 @@ def standing_reference(layout: str, scenario: str, seed: int, duration_s: float)
     }
 
 
+def _rates(trials: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Counts normalised by exposure: per minute of trial and per 10 m of path (totals over
+    the trials, so a long trial weighs as much as its time); time over all trials, a failure
+    counted at its end (the time limit)."""
+    minutes = sum(t["time_s"] for t in trials) / 60.0
+    tens_m = sum(t["path_length_m"] for t in trials) / 10.0
+    intimate = sum(t["intimate_intrusions"] for t in trials)
+    robot = sum(t["robot_initiated_intimate"] for t in trials)
+    return {
+        "time_s_mean_all_trials": 60.0 * minutes / len(trials),
+        "intimate_per_min": intimate / minutes if minutes > 0 else None,
+        "intimate_per_10m": intimate / tens_m if tens_m > 0 else None,
+        "robot_initiated_intimate_per_min": robot / minutes if minutes > 0 else None,
+        "robot_initiated_intimate_per_10m": robot / tens_m if tens_m > 0 else None,
+    }
+
+
+PAIRED_MEASURES = ("intimate_per_min", "robot_initiated_intimate_per_min", "time_s_mean_all_trials")
+"""Compared with `unassisted` seed by seed (`paired`)."""
+
+
+def paired(trials: list[dict[str, Any]], baseline: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each `PAIRED_MEASURES` rate of `trials` minus the baseline's, seed by seed (each seed's
+    rate over its halls and scenarios), with the 95 % bootstrap CI over seeds."""
+    seeds = sorted({t["seed"] for t in trials} & {t["seed"] for t in baseline})
+    out: dict[str, Any] = {"seeds": len(seeds)}
+    per_seed = {
+        key: [_rates([t for t in group if t["seed"] == s]) for s in seeds]
+        for key, group in (("a", baseline), ("b", trials))
+    }
+    for name in PAIRED_MEASURES:
+        a, b = (
+            np.array([np.nan if r[name] is None else r[name] for r in per_seed[key]])
+            for key in ("a", "b")
+        )
+        d = paired_bootstrap(a, b)
+        out[name] = {"difference": d.mean, "ci95": [d.ci_low, d.ci_high]}
+    return out
+
+
 def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per-controller means per trial, success rate and median time to goal."""
+    """Per-controller means per trial, rates per minute and per 10 m, success rate and
+    median time to goal (successful trials; `time_s_mean_all_trials` counts them all)."""
     n = len(trials)
     ok = [t["time_s"] for t in trials if t["success"]]
     return {
         "trials": n,
+        **_rates(trials),
         "intimate_intrusions_per_trial": sum(t["intimate_intrusions"] for t in trials) / n,
         "personal_intrusions_per_trial": sum(t["personal_intrusions"] for t in trials) / n,
         "collisions_per_trial": sum(t["pedestrian_collisions"] for t in trials) / n,
@@ -208,6 +258,12 @@ def run_closed_loop(
             for t in trials
             if not t["success"]
         ]
+    base = [t for t in results if t["controller"] == "unassisted"]
+    for c in controllers:
+        if c != "unassisted" and base and seeds > 1:
+            out["controllers"][c]["paired_vs_unassisted"] = paired(
+                [t for t in results if t["controller"] == c], base
+            )
     un = out["controllers"].get("unassisted")
     sa = out["controllers"].get("sarvo")
     if un and sa and un["intimate_intrusions_per_trial"] > 0:

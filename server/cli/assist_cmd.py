@@ -60,14 +60,25 @@ def bench_assist(
     time_limit_s: float = typer.Option(
         180.0, "--time-limit", min=1.0, help="Seconds per trial before it counts as a failure."
     ),
+    assistant: str = typer.Option(
+        "default", "--assistant", help="The assistant's preset: default or paper (closed loop)."
+    ),
     repeats: int = typer.Option(400, "--repeats", min=10, help="decide() calls per case."),
     json_out: bool = typer.Option(False, "--json", help="Print JSON (always JSON)."),
 ) -> None:
     """decide() timings at 10/50/200 pedestrians vs ORCA (pyrvo), or the closed-loop trials."""
     if closed_loop:
+        from assist.params import preset_params
         from server.bench.closed_loop import run_closed_loop
 
-        print_json(run_closed_loop(seeds=seeds, time_limit_s=time_limit_s, first_seed=first_seed))
+        try:
+            params = preset_params(assistant)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--assistant") from exc
+        out = run_closed_loop(
+            seeds=seeds, time_limit_s=time_limit_s, first_seed=first_seed, params=params
+        )
+        print_json({"assistant": assistant, **out})
     else:
         from server.bench.decide import run_timing
 

@@ -15,8 +15,13 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from assist.params import AssistParams
-from server.trial.condition import DEFAULT_CONDITIONS, Condition, CuePaletteName
+from assist.params import AssistParams, preset_params
+from server.trial.condition import (
+    CUE_COLOUR_NAMES,
+    DEFAULT_CONDITIONS,
+    Condition,
+    CuePaletteName,
+)
 
 DEMO_STUDY_PATH = Path(__file__).with_name("demo_study.json")
 TAGS = ("all", "assisted", "haptic")
@@ -76,17 +81,18 @@ class Tutorial(_Strict):
 CUE_TEXTS: dict[str, str] = {
     "haptic": "The joystick pushes your hand gently towards the speed and direction the "
     "assistant suggests. You stay in control: you can always push against it.",
-    "guidance_path": "The red path on the floor is the way the assistant suggests. It appears "
-    "only when the assistant would drive differently from you.",
-    "operator_path": "The green path on the floor is where the robot will go in the next 3 "
-    "seconds if you hold the stick as it is.",
-    "steering_bars": "The red bars at the left and right edges of the image grow when the "
-    "assistant suggests turning more to that side: steer towards the taller bar.",
-    "footprint": "The blue lines on the floor mark the robot's width, and the blue circle shows "
-    "where its body will be about 2 m ahead.",
+    "guidance_path": "The {guidance} path on the floor is the way the assistant suggests. "
+    "It appears only when the assistant would drive differently from you.",
+    "operator_path": "The {operator_path} path on the floor is where the robot will go in "
+    "the next 3 seconds if you hold the stick as it is.",
+    "steering_bars": "The {guidance} bars at the left and right edges of the image grow when "
+    "the assistant suggests turning more to that side: steer towards the taller bar.",
+    "footprint": "The {footprint} lines on the floor mark the robot's width, and the "
+    "{footprint} circle shows where its body will be about 2 m ahead.",
     "speed": "The bar at the bottom right shows your speed.",
 }
-"""The default tutorial's sentence for each cue (a condition's haptic force and overlays)."""
+"""The default tutorial's sentence for each cue (a condition's haptic force and overlays); the
+colours are named per palette (`CUE_COLOUR_NAMES`)."""
 CUE_SUMMARIES: dict[str, str] = {
     "haptic": "forces on the joystick",
     "guidance_path": "the assistant's path on the floor",
@@ -235,6 +241,15 @@ class StudyConfig(_Strict):
         for r in self.rankings:
             if len(self.resolve(r.applies_to)) < 2:
                 raise ValueError(f"rankings.{r.id}.applies_to: fewer than 2 conditions")
+        overrides = {**self.assistance, "kp_n": self.haptic_gain_kp_n}
+        for preset in sorted({c.assistant for c in self.conditions}):
+            try:
+                preset_params(preset, overrides)
+            except ValueError as exc:
+                users = ", ".join(c.name for c in self.conditions if c.assistant == preset)
+                raise ValueError(
+                    f"assistance: does not fit the {preset!r} assistant of {users}: {exc}"
+                ) from exc
         return self
 
     @property
@@ -288,16 +303,30 @@ class StudyConfig(_Strict):
             if assisted
             else "In this condition there is no navigation assistant: you drive on your own."
         )
-        return Tutorial(summary=summary, text="\n\n".join([lead, *(CUE_TEXTS[k] for k in cues)]))
+        colours = CUE_COLOUR_NAMES[self.cue_palette]
+        texts = [CUE_TEXTS[k].format(**colours) for k in cues]
+        return Tutorial(summary=summary, text="\n\n".join([lead, *texts]))
 
     def items_for(self, condition: str) -> list[LikertItem]:
         """The post-block items asked after a block of `condition`."""
         return [i for i in self.questionnaire if condition in self.resolve(i.applies_to)]
 
     @cached_property
+    def _assist_by_preset(self) -> dict[str, AssistParams]:
+        overrides = {**self.assistance, "kp_n": self.haptic_gain_kp_n}
+        presets = {"default", *(c.assistant for c in self.conditions)}
+        return {name: preset_params(name, overrides) for name in sorted(presets)}
+
+    @property
     def assist_params(self) -> AssistParams:
-        """The assistant's parameters of every trial: the overrides and the haptic gain."""
-        return AssistParams.model_validate({**self.assistance, "kp_n": self.haptic_gain_kp_n})
+        """The default assistant's parameters: the study's overrides and the haptic gain."""
+        return self._assist_by_preset["default"]
+
+    def assist_params_for(self, condition: str | None) -> AssistParams:
+        """The assistant's parameters in a trial of `condition`: its preset (`assistant`),
+        then the study's overrides and the haptic gain on top."""
+        preset = self.condition(condition).assistant if condition is not None else "default"
+        return self._assist_by_preset[preset]
 
 
 def load_demo_config() -> StudyConfig:

@@ -18,7 +18,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from assist.params import PRESETS
+from sim.operators.cues import Cue
 
 OverlayName = Literal["operator_path", "guidance_path", "steering_bars", "footprint", "speed"]
 OVERLAY_NAMES: tuple[OverlayName, ...] = (
@@ -33,6 +36,11 @@ CuePaletteName = Literal["paper", "okabe-ito"]
 """The overlays' colour sets (server.render.overlay CUE_PALETTES; a study's `cue_palette`):
 the paper's red / green, or Okabe & Ito's colour-blind safe blue / orange."""
 CUE_PALETTE_NAMES: tuple[CuePaletteName, ...] = ("paper", "okabe-ito")
+CUE_COLOUR_NAMES: dict[CuePaletteName, dict[str, str]] = {
+    "paper": {"operator_path": "green", "guidance": "red", "footprint": "blue"},
+    "okabe-ito": {"operator_path": "sky-blue", "guidance": "orange", "footprint": "purple"},
+}
+"""What the participant's texts call each palette's colours (the tutorial cards)."""
 
 
 class Condition(BaseModel):
@@ -43,11 +51,31 @@ class Condition(BaseModel):
     name: str = Field(min_length=1, max_length=16, description="Short name, e.g. HV-T.")
     haptic: bool = Field(description="The device renders the guidance force.")
     overlays: frozenset[OverlayName] = Field(description="Overlays drawn on the camera image.")
+    assistant: str = Field(
+        "default",
+        description='The assistant\'s parameter preset (assist.params.PRESETS): "default", or '
+        '"paper" for the paper\'s SA-RVO as literally as it is defined (docs/assist.md).',
+    )
+
+    @field_validator("assistant")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"unknown assistant preset {v!r}; known: {', '.join(PRESETS)}")
+        return v
 
     @property
     def visual(self) -> bool:
         """Shows a visual guidance cue (trajectory or bars)."""
         return bool({"guidance_path", "steering_bars"} & self.overlays)
+
+    @property
+    def visual_cue(self) -> Cue | None:
+        """The visual cue a simulated participant reads: "path" (the red trajectory), "bars"
+        (the steering bars) or None."""
+        if "guidance_path" in self.overlays:
+            return "path"
+        return "bars" if "steering_bars" in self.overlays else None
 
     @property
     def assisted(self) -> bool:
