@@ -109,7 +109,7 @@ def test_sim_bridge_drives_a_real_trial_with_force() -> None:
         ex = srv.experimenter()
         seen: dict[bool, dict] = {}
         for _ in range(8):  # counterbalancing decides the first condition: get one of each
-            token = ex.enrol()
+            token = ex.enrol(ex.hall_study_id())
             trial = walk_to_first_hall_trial(srv.base_url, token)
             cond = trial.get("condition")
             expected = (cond in HAPTIC) if cond else None

@@ -271,7 +271,9 @@ def test_one_frame_costs_one_usb_transfer_and_one_latency_tick(firmware) -> None
         t = time.monotonic()
         periods.append(t - t_prev)
         t_prev = t
-    assert (emu.obs.bulk_reads - reads0) / 400 < 1.2  # about one transfer per frame
+    # about one transfer per frame (read_data's way: two); a frame that straddles the chip's
+    # 1 ms latency tick takes two, which here happens to a quarter of the frames or fewer
+    assert (emu.obs.bulk_reads - reads0) / 400 < 1.5
     assert statistics.median(periods) < 0.0013  # one tick (two would be 2 ms)
     dev.close()
 

@@ -76,6 +76,29 @@ def test_map_shows_robot_goal_and_people_where_they_are() -> None:
     assert f.pt(0.0, 10.0)[1] < f.pt(0.0, 2.0)[1]
 
 
+def test_the_live_map_carries_no_clock_of_its_own() -> None:
+    """The monitor shows one trial clock; the live map (FrameRenderer.map_jpeg) draws no world
+    time, while the map of `socnav render` stamps it at the hall's bottom-left corner."""
+    import cv2
+
+    from server.render.frame import FrameRenderer
+
+    layout = load_layout("hall-a")
+    st = make_state(robot=(10.0, 6.0, 0.0))
+    f = MapFrame(layout, 960, 540)
+    x0, y0 = f.pt(0.0, 0.0)
+    corner = (slice(y0 - 24, y0 - 2), slice(x0 + 2, x0 + 110))
+    stamped = draw_map(layout, st, make_decision(st))
+    bare = draw_map(layout, st, make_decision(st), world_time=False)
+    assert not np.array_equal(stamped[corner], bare[corner])
+    assert np.array_equal(bare[corner], static_map(layout)[corner])
+    live = cv2.imdecode(
+        np.frombuffer(FrameRenderer(95).map_jpeg(st, make_decision(st), layout), np.uint8),
+        cv2.IMREAD_COLOR,
+    )
+    assert np.abs(live[corner].astype(int) - bare[corner]).max() < 40
+
+
 def test_map_draws_the_velocity_space_inset_when_given() -> None:
     from assist.sarvo import Assistant
     from sim.state import Command

@@ -83,7 +83,7 @@ def test_table_occludes_pedestrian_behind_it_but_not_in_front(hall: Scene) -> No
     view = CameraView.from_robot(hall.params, behind.robot)
     uv, _ = view.project_world(np.array([[cx + 1.5, cy, 0.3]]))  # knee height: behind cloth
     knee = tuple(img[round(uv[0, 1]), round(uv[0, 0])])
-    colours = pedestrian_colours(np.array([0]), np.array([-1]))[0]
+    colours = pedestrian_colours(np.array([0]))[0]
     assert 0 in info.pedestrians
     assert knee != colours["trousers"]
     front = make_state(robot=robot, ped_pos=[[cx - 1.5, cy]])
@@ -91,19 +91,22 @@ def test_table_occludes_pedestrian_behind_it_but_not_in_front(hall: Scene) -> No
     assert tuple(img[_torso_pixel(hall, front, (cx - 1.5, cy))]) == info.ped_shirt_bgr[0]
 
 
-def test_group_members_share_a_hue_and_differ_from_others() -> None:
-    ids = np.array([1, 2, 3, 4])
-    c = pedestrian_colours(ids, np.array([0, 0, -1, -1]))
-    shirts = [x["shirt"] for x in c]
-    assert len(set(shirts)) == 4  # everyone distinguishable
+def test_shirts_say_nothing_of_the_groups() -> None:
+    """Members of a ground-truth group dress as anyone else: a shirt's colour is a function of
+    the person alone, and members' hues are as far apart as strangers'."""
+    import colorsys
+    import itertools
 
     def hue(bgr):
-        import colorsys
-
         b, g, r = (v / 255 for v in bgr)
         return colorsys.rgb_to_hsv(r, g, b)[0]
 
-    assert abs(hue(shirts[0]) - hue(shirts[1])) < 0.02  # same colour family
+    ids = np.arange(40)
+    shirts = [c["shirt"] for c in pedestrian_colours(ids)]
+    assert len(set(shirts[:12])) == 12  # everyone distinguishable
+    # consecutive ids (how a group's members are numbered) get hues far apart
+    gaps = [abs(hue(a) - hue(b)) for a, b in itertools.pairwise(shirts)]
+    assert min(min(g, 1 - g) for g in gaps) > 0.2
 
 
 def test_no_group_mark_on_the_floor_in_the_camera(scene: Scene) -> None:

@@ -36,6 +36,25 @@ def dashboard_url(base: str) -> str:
     return f"{base}/admin/" if ok else f"{base}/static/admin/index.html"
 
 
+def drive_in_background(base_url: str, token: str, x: float, seconds: float):
+    """A headless participant page that drives the running trial with stick `x` for
+    `seconds` in a thread of its own; (the session, an Event set when it has stopped)."""
+    from server.bench.stream import HeadlessSession
+
+    driver = HeadlessSession(base_url, token)
+    driver.x = x
+    done = threading.Event()
+
+    def drive() -> None:
+        try:
+            asyncio.run(driver.run(seconds))
+        finally:
+            done.set()
+
+    threading.Thread(target=drive, daemon=True).start()
+    return driver, done
+
+
 def in_thread(fn, *args):
     """Run `fn(*args)` in a thread and return its result (asyncio.run needs a loop-free
     thread; Playwright's sync API runs one in the main thread)."""
@@ -58,7 +77,6 @@ def in_thread(fn, *args):
 def test_dashboard_end_to_end(tmp_path):
     from playwright.sync_api import expect, sync_playwright
 
-    from server.bench.stream import HeadlessSession
     from server.pilot.clients import ServerProcess, walk_to_first_hall_trial
     from server.study.seed import DEMO_USERNAME
 
@@ -108,8 +126,17 @@ def test_dashboard_end_to_end(tmp_path):
         )
         page.get_by_role("link", name="Studies").click()
 
-        # enrol a participant in the demo study
+        # the demo study without its minimum practice (the participant below goes straight
+        # to the first hall trial), then enrol a participant in it
         page.get_by_role("link", name="demo: multimodal shared autonomy (paper)").click()
+        page.get_by_text("Configuration (editable)").click()
+        config = page.get_by_label("Configuration (JSON)")
+        text = config.input_value()
+        assert '"min_drive_s": 60' in text and '"goal_required": true' in text
+        text = text.replace('"min_drive_s": 60', '"min_drive_s": 0')
+        config.fill(text.replace('"goal_required": true', '"goal_required": false'))
+        page.get_by_role("button", name="Save", exact=True).click()
+        expect(page.locator("#flash")).to_have_text("Configuration saved.")
         expect(page.locator("#participants caption")).to_contain_text("Participants (")
         rows = page.locator("#participants tbody tr[data-code]")
         before = rows.count()
@@ -142,17 +169,7 @@ def test_dashboard_end_to_end(tmp_path):
 
         # the participant consents, finishes familiarization and drives learning trial 1
         in_thread(walk_to_first_hall_trial, srv.base_url, token)  # (playwright owns this loop)
-        driver = HeadlessSession(srv.base_url, token)
-        driver.x = 0.5  # forward
-        done = threading.Event()
-
-        def drive() -> None:
-            try:
-                asyncio.run(driver.run(12.0))
-            finally:
-                done.set()
-
-        threading.Thread(target=drive, daemon=True).start()
+        driver, done = drive_in_background(srv.base_url, token, 0.5, 12.0)  # forward
 
         # watch the live session: frames of both views arrive and are drawn
         page.get_by_role("link", name="Live monitor").first.click()

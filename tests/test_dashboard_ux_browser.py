@@ -19,11 +19,9 @@ SOCNAV_SCREENSHOTS=DIR keeps a screenshot of every page type at 1366x768 and 390
 
 from __future__ import annotations
 
-import asyncio
 import os
 import re
 import shutil
-import threading
 from pathlib import Path
 
 import pytest
@@ -381,33 +379,23 @@ def test_replay_groups_velocities_cues_and_camera(served, browser):
 def test_live_monitor_has_one_trial_clock(served, browser):
     from playwright.sync_api import expect
 
-    from server.bench.stream import HeadlessSession
     from server.pilot.clients import walk_to_first_hall_trial
-    from tests.test_dashboard_browser import in_thread
+    from tests.test_dashboard_browser import drive_in_background, in_thread
 
     srv, sid, _ = served
     page = logged_in(browser, srv)
     page.goto(f"{srv.base_url}/admin/#/study/{sid}")
-    # a participant of the demo study drives learning trial 1
-    page.get_by_role("link", name="Studies").click()
-    page.get_by_role("link", name="demo: multimodal shared autonomy (paper)").click()
+    # a participant of the demo protocol (without its minimum practice) drives learning trial 1
+    with srv.experimenter() as ex:
+        hall = ex.hall_study_id()
+    page.goto(f"{srv.base_url}/admin/#/study/{hall}")
     page.get_by_role("button", name="Enrol a participant").click()
     expect(page.locator("#flash")).to_contain_text("Enrolled")
     row = page.locator("#participants tbody tr[data-code]").last
     code = row.get_attribute("data-code")
     token = row.locator("input.link").input_value().rstrip("/").split("/")[-1]
     in_thread(walk_to_first_hall_trial, srv.base_url, token)
-    driver = HeadlessSession(srv.base_url, token)
-    driver.x = 0.4
-    done = threading.Event()
-
-    def drive() -> None:
-        try:
-            asyncio.run(driver.run(25.0))
-        finally:
-            done.set()
-
-    threading.Thread(target=drive, daemon=True).start()
+    _, done = drive_in_background(srv.base_url, token, 0.4, 25.0)
     page.get_by_role("link", name="Live monitor").first.click()
     session_row = page.locator("#sessions tbody tr", has_text=code)
     expect(session_row).to_be_visible(timeout=20_000)

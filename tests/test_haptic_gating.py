@@ -247,6 +247,7 @@ def test_the_page_says_what_to_do_and_the_dashboard_overrides(server, tmp_path):
             code = server.exp.http.get(f"/api/admin/participants/{pid}").json()["code"]
             row = admin.locator("#sessions tbody tr", has_text=code)
             expect(row).to_be_visible(timeout=15_000)
+            expect(row).to_contain_text("blocked: needs force")  # the list's Device column
             row.get_by_role("button", name="Watch").click()
             monitor = admin.locator(f"section.monitor[data-participant='{pid}']")
             alert = monitor.locator("[data-field=alert]")
@@ -263,6 +264,8 @@ def test_the_page_says_what_to_do_and_the_dashboard_overrides(server, tmp_path):
             expect(monitor.locator("[data-field=device]")).to_contain_text(
                 "override: browser check: no Falcon here"
             )
+            expect(row).to_contain_text("without force (override)", timeout=15_000)
+            expect(row).not_to_contain_text("blocked")
             admin.screenshot(path=shots / "haptic_override_dashboard.png", full_page=True)
             expect(prompt).to_contain_text("Press Space", timeout=15_000)
             part.keyboard.press("Space")

@@ -207,7 +207,7 @@ def _trial_rows(db_url: str, uid: str):
 
 
 def test_device_commands_beyond_the_limits_are_clamped_and_both_recorded(server):
-    token = server.exp.enrol()
+    token = server.exp.enrol(server.exp.hall_study_id())
     trial = walk_to_first_hall_trial(server.base_url, token)
     command = f"/api/sessions/{token}/command"
 

@@ -35,7 +35,7 @@ TIME_SCALE = 4.0
 
 def short_study(min_drive_s: float = MIN_DRIVE_S) -> dict:
     """The demo study cut down: MC and V-T, one learning trial each, two testing blocks of one
-    trial, the rankings that apply to both; a minimum practice of `min_drive_s`."""
+    trial, the rankings that apply to both; a minimum practice of `min_drive_s` (no flag)."""
     cfg = load_demo_config().model_dump(mode="json")
     cfg["conditions"] = [c for c in cfg["conditions"] if c["name"] in ("MC", "V-T")]
     cfg["condition_labels"] = {
@@ -44,7 +44,7 @@ def short_study(min_drive_s: float = MIN_DRIVE_S) -> dict:
     cfg.update(learning_trials=2, blocks=2, trials_per_block=1, scenarios=["approach"])
     cfg["layouts"] = ["hall-a"]
     cfg["rankings"] = [r for r in cfg["rankings"] if r["applies_to"] == ["all"]]
-    cfg["familiarization"]["min_drive_s"] = min_drive_s
+    cfg["familiarization"].update(min_drive_s=min_drive_s, goal_required=False)
     return cfg
 
 
@@ -80,6 +80,17 @@ def wait_step(page, kind: str) -> None:
         "done": "#page h1:text('Thank you')",
     }[kind]
     page.locator(selector).first.wait_for(timeout=60000)
+
+
+def past_practice(page, base_url: str, token: str) -> str:
+    """Open the participant page, consent, and say "ready" in the practice at once (the study
+    asks for no minimum practice); the practice trial's uid."""
+    page.goto(f"{base_url}/p/{token}")
+    page.get_by_role("checkbox").check()
+    page.get_by_role("button", name="Continue").click()
+    uid = wait_ready_trial(page)["uid"]
+    page.get_by_role("button", name="I'm ready for the trials").click()
+    return uid
 
 
 def wait_ready_trial(page, uid_not: str | None = None, timeout_s: float = 120.0) -> dict:
@@ -392,12 +403,8 @@ def test_point8_questionnaire_layout_errors_labels_and_ranking_reminders():
         token = enrol_in(srv, cfg, "ux-questions")
         browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1280, "height": 800})
-        page.goto(f"{srv.base_url}/p/{token}")
-        page.get_by_role("checkbox").check()
-        page.get_by_role("button", name="Continue").click()
-        fam = wait_ready_trial(page)
-        page.get_by_role("button", name="I'm ready for the trials").click()
-        wait_ready_trial(page, fam["uid"])
+        fam_uid = past_practice(page, srv.base_url, token)
+        wait_ready_trial(page, fam_uid)
         drive_trial(page, "hall-a", seed=3)
         wait_step(page, "questionnaire")
         rows_1280 = likert_rows(page)
@@ -428,6 +435,30 @@ def test_point8_questionnaire_layout_errors_labels_and_ranking_reminders():
         browser.close()
 
 
+def test_a_reconnect_keeps_what_the_participant_ticked():
+    """The server sends "step" whenever the session's websocket (re)connects; a page already
+    showing that step keeps its view, so a box ticked or an answer chosen before the message
+    stays (the consent page was drawn again under a ticked box, and Continue then refused)."""
+    from playwright.sync_api import sync_playwright
+
+    with ServerProcess(shards=1) as srv, sync_playwright() as p:
+        token = enrol_in(srv, short_study(), "ux-reconnect")
+        browser = launch_chromium(p)
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        page.goto(f"{srv.base_url}/p/{token}")
+        # the first state, then the one the websocket's "step" asks for on connecting
+        page.wait_for_function("() => window.socnavPage.shown >= 2")
+        page.evaluate("document.querySelector('#page section').dataset.kept = 'yes'")
+        page.get_by_role("checkbox").check()
+        page.evaluate("window.socnavDrive.client.ws.close()")
+        page.wait_for_function("() => window.socnavPage.shown >= 3", timeout=60000)
+        assert page.locator("#page section[data-kept='yes']").count() == 1
+        assert page.get_by_role("checkbox").is_checked()
+        page.get_by_role("button", name="Continue").click()
+        wait_ready_trial(page)
+        browser.close()
+
+
 def test_point6_restarted_and_repeated_trials_say_why(tmp_path):
     """After a connection loss beyond the grace, and after the experimenter invalidates a
     trial, the page says which trial this is again and why."""
@@ -439,12 +470,8 @@ def test_point6_restarted_and_repeated_trials_say_why(tmp_path):
         ex = srv.experimenter()
         browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1366, "height": 768})
-        page.goto(f"{srv.base_url}/p/{token}")
-        page.get_by_role("checkbox").check()
-        page.get_by_role("button", name="Continue").click()
-        fam = wait_ready_trial(page)
-        page.get_by_role("button", name="I'm ready for the trials").click()
-        first = wait_ready_trial(page, fam["uid"])
+        fam_uid = past_practice(page, srv.base_url, token)
+        first = wait_ready_trial(page, fam_uid)
         assert first["reason"] is None and page.locator("#prompt .why").count() == 0
         page.keyboard.press("Space")
         page.wait_for_function("() => window.socnavDrive.trial.status === 'running'")
@@ -529,3 +556,192 @@ def test_point10_the_speed_is_shown_once_in_the_frame_not_again_on_the_page(walk
     frame's 0.72 m/s)."""
     need(walk, "speed_readouts")
     assert walk["speed_readouts"] == 0
+
+
+CUE_PIXELS = """async () => {
+  // the next frame the page draws, then the cue colours' pixels on its canvas (the paper
+  // palette: green operator path RGB (40, 200, 40); red guidance RGB (230, 30, 30), the bars
+  // in the outer 40 px columns)
+  const d = window.socnavDrive, before = d.stats.frames;
+  const tel0 = d.telemetry;
+  while (d.stats.frames === before) await new Promise((r) => requestAnimationFrame(r));
+  const c = d.canvas, px = d.ctx.getImageData(0, 0, c.width, c.height).data;
+  let green = 0, red = 0, redEdge = 0;
+  for (let i = 0; i < px.length; i += 4) {
+    const r = px[i], g = px[i + 1], b = px[i + 2];
+    if (g > 150 && r < 100 && b < 100) green++;
+    if (r > 170 && g < 90 && b < 90) {
+      red++;
+      const x = (i / 4) % c.width;
+      if (x < 40 || x >= c.width - 40) redEdge++;
+    }
+  }
+  return {green, red, redEdge, before: tel0, after: d.telemetry};
+}"""
+
+
+def test_point2_the_cues_are_in_the_frame_the_participant_sees(tmp_path):
+    """In V-T and V-B, driving forward while turning hard (where the green path had no pixel in
+    the old framing), the page's canvas shows the green path in every frame, the red path in
+    the frames where V-T's guidance is shown and the red bars where V-B's are (no people in the
+    hall, so nothing else on screen has these colours)."""
+    from playwright.sync_api import sync_playwright
+
+    cfg = load_demo_config().model_dump(mode="json")
+    keep = ("V-T", "V-B")
+    cfg["conditions"] = [c for c in cfg["conditions"] if c["name"] in keep]
+    cfg["condition_labels"] = {k: v for k, v in cfg["condition_labels"].items() if k in keep}
+    cfg.update(learning_trials=2, blocks=2, trials_per_block=1, scenarios=["none"])
+    cfg.update(layouts=["hall-a"], rankings=[])
+    cfg["familiarization"].update(condition="V-T", min_drive_s=0.0, goal_required=False)
+    with ServerProcess(shards=1) as srv, sync_playwright() as p:
+        token = enrol_in(srv, cfg, "ux-cues")
+        browser = launch_chromium(p)
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        uid = past_practice(page, srv.base_url, token)
+        seen: dict[str, list[dict]] = {}
+        for _ in keep:
+            trial = wait_ready_trial(page, uid)
+            uid = trial["uid"]
+            with httpx.Client(base_url=srv.base_url) as http:
+                cond = state(http, token)["step"]["condition"]
+            page.keyboard.press("Space")
+            page.wait_for_function("() => window.socnavDrive.trial.status === 'running'")
+            page.keyboard.down("ArrowUp")
+            page.keyboard.down("ArrowLeft")
+            frames = seen.setdefault(cond, [])
+            while len(frames) < 150:
+                f = page.evaluate(CUE_PIXELS)
+                a = f["before"] or {}
+                if a.get("status") == "running" and abs(a.get("omega_radps", 0.0)) >= 0.6:
+                    frames.append(f)
+            page.keyboard.up("ArrowLeft")
+            page.keyboard.up("ArrowUp")
+            page.screenshot(path=str(tmp_path / f"turning-{cond}.png"))
+            drive_trial(page, "hall-a", seed=3, start=False)
+        browser.close()
+
+    for cond, frames in seen.items():
+        green = sum(f["green"] > 200 for f in frames) / len(frames)
+        assert green >= 0.95, (cond, green, [f["green"] for f in frames][:20])
+    vt = [
+        f for f in seen["V-T"] if f["before"]["guidance_visible"] and f["after"]["guidance_visible"]
+    ]
+    assert len(vt) >= 20  # the assistant disagrees as the robot circles towards the wall
+    red = sum(f["red"] > 100 for f in vt) / len(vt)
+    assert red >= 0.95, (red, len(vt), [f["red"] for f in vt][:20])
+    vb = [
+        f
+        for f in seen["V-B"]
+        if min(max(f["before"]["steering_bars"]), max(f["after"]["steering_bars"])) > 0.1
+    ]
+    assert len(vb) >= 20
+    bars = sum(f["redEdge"] > 100 for f in vb) / len(vb)
+    assert bars >= 0.95, (bars, len(vb))
+
+
+CAPTURE_SETUP = """() => {
+  // remember the sim time (frame header, offset 8) of the frame each drawImage draws
+  const d = window.socnavDrive;
+  if (d.capturing) return;
+  d.capturing = true;
+  const onFrame = d.onFrame.bind(d), draw = d.ctx.drawImage.bind(d.ctx), pending = [];
+  d.onFrame = (buf) => { pending.push(new DataView(buf).getFloat64(8, true)); onFrame(buf); };
+  d.ctx.drawImage = (...args) => { d.drawnT = pending.shift(); draw(...args); };
+}"""
+CAPTURE = """async () => {
+  const d = window.socnavDrive, before = d.stats.frames;
+  while (d.stats.frames === before) await new Promise((r) => requestAnimationFrame(r));
+  return {t: d.drawnT, png: d.canvas.toDataURL("image/png")};
+}"""
+
+
+def test_point7_the_camera_shows_walking_directions_and_no_groups(tmp_path):
+    """What the page shows of a trial with groups (approach: pairs and threes) is the server's
+    frame of that tick, and that frame does not depend on who walks together (no floor disc,
+    no shared shirt colours: the same image with every group dissolved) but does depend on
+    which way people walk (the same people walking the other way look different)."""
+    import base64
+    import dataclasses
+
+    import cv2
+    import numpy as np
+    from playwright.sync_api import sync_playwright
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from server.api.results import recorded_moment
+    from server.db.engine import make_engine
+    from server.db.models import Trial
+    from server.render.camera.render import Scene
+    from server.render.frame import FrameRenderer
+    from sim.state import DT_S
+
+    cfg = short_study(min_drive_s=0.0)
+    with ServerProcess(shards=1) as srv, sync_playwright() as p:
+        token = enrol_in(srv, cfg, "ux-people")
+        ex = srv.experimenter()
+        browser = launch_chromium(p)
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        uid = past_practice(page, srv.base_url, token)
+        uid = wait_ready_trial(page, uid)["uid"]
+        page.evaluate(CAPTURE_SETUP)
+        page.keyboard.press("Space")
+        page.wait_for_function("() => window.socnavDrive.trial.status === 'running'")
+        page.wait_for_function("() => window.socnavDrive.telemetry.trial_clock_s > 2")
+        shots = [page.evaluate(CAPTURE) for _ in range(4)]
+        drive_trial(page, "hall-a", seed=5, start=False)
+        browser.close()
+        deadline = time.monotonic() + 60  # the finished trial's samples are being stored
+        while ex.http.get(f"/api/admin/trials/{uid}").json()["status"] != "completed":
+            assert time.monotonic() < deadline, "the trial was not stored as completed"
+            time.sleep(0.2)
+        served = []
+        for shot in shots:
+            # the frame of that tick as the server draws it again; its neighbours too, should
+            # the page have drawn a frame a tick off the one it noted
+            near = {}
+            for tick in range(round(shot["t"] / DT_S) - 1, round(shot["t"] / DT_S) + 2):
+                r = ex.http.get(f"/api/admin/trials/{uid}/camera.jpg", params={"tick": tick})
+                assert r.status_code == 200, (tick, r.text)
+                near[int(r.headers["X-Tick"])] = r.content
+            served.append(near)
+
+        engine = make_engine(srv.database_url)
+        try:
+            with Session(engine) as db:
+                trial = db.scalar(select(Trial).where(Trial.uid == uid))
+                moments = [
+                    {tick: recorded_moment(db, trial, tick) for tick in near} for near in served
+                ]
+        finally:
+            engine.dispose()
+
+    def decode(data: bytes) -> np.ndarray:
+        return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR).astype(int)
+
+    renderer = FrameRenderer()
+    grouped_in_view = 0
+    for shot, near, moment in zip(shots, served, moments, strict=True):
+        shown = decode(base64.b64decode(shot["png"].split(",", 1)[1]))
+        diffs = {tick: np.abs(shown - decode(jpeg)).mean() for tick, jpeg in near.items()}
+        tick = min(diffs, key=diffs.get)
+        assert diffs[tick] < 3.0, diffs  # the page shows the server's frame of that tick
+        jpeg = near[tick]
+        st, dec, cond, lay = moment[tick]
+        _, info = Scene(lay).render(st)
+        seen = set(info.pedestrians)
+        grouped_in_view += sum(
+            int(g >= 0 and i in seen) for i, g in zip(st.ped_ids, st.ped_group, strict=True)
+        )
+        alone = dataclasses.replace(st, ped_group=np.full_like(st.ped_group, -1))
+        assert renderer.camera_jpeg(alone, dec, cond, lay) == renderer.camera_jpeg(
+            st, dec, cond, lay
+        ), f"the camera shows who walks together at tick {tick}"
+        turned = dataclasses.replace(st, ped_vel_mps=-np.asarray(st.ped_vel_mps))
+        if seen:
+            diff = np.abs(decode(renderer.camera_jpeg(turned, dec, cond, lay)) - decode(jpeg)).max(
+                axis=2
+            )
+            assert (diff > 40).sum() > 200, f"walking directions do not show at tick {tick}"
+    assert grouped_in_view > 0, "no group member was in view: nothing was checked"

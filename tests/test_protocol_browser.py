@@ -1,10 +1,15 @@
 """The whole protocol walked through in Chromium by a (simulated) participant.
 
-Every step goes through the participant page: consent, the familiarization drive ("I'm
-ready"), the 12 learning and 18 testing trials (Space to start, then driving), the post-block
-questionnaires, skill confidence and the four rankings. The stick input comes from the pilot's
-operator model, sent through the page's own session connection (as its on-screen stick
-would); the server runs at 4x real time so the walk fits in CI.
+Every step goes through the participant page: consent, the familiarization drive (to the flag
+and for the demo study's minimum practice, then "I'm ready"), the learning and testing
+trials (Space to start, then driving), the post-block questionnaires, skill confidence and the
+four rankings. The stick input comes from the pilot's operator model, sent through the page's
+own session connection (as its on-screen stick would); the server runs at 4x real time so the
+walk fits in CI.
+
+The study is the demo study with one learning trial per condition and one trial per testing
+block: every kind of step, in the paper's order, with a third of the driving (the pilot's test
+drives the full 1 + 12 + 18 trials, without the browser).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import httpx
 import pytest
 
 from server.pilot.clients import ServerProcess
+from server.study.config import load_demo_config
 from sim.layout import load_layout
 from sim.operators.human import Observation, Operator
 from sim.state import Command
@@ -30,10 +36,12 @@ DRIVE = """([x, y, seq]) => {
 }"""
 
 
-def drive_trial(page, layout: str, seed: int) -> float:
-    """Start the ready trial with Space and drive it to the goal; the trial's sim time."""
-    page.wait_for_function("() => window.socnavDrive.trial.status === 'ready'", timeout=60000)
-    page.keyboard.press("Space")
+def drive_trial(page, layout: str, seed: int, start: bool = True) -> float:
+    """Start the ready trial with Space (unless `start` is false: it runs already) and drive it
+    to the goal; the trial's sim time."""
+    if start:
+        page.wait_for_function("() => window.socnavDrive.trial.status === 'ready'", timeout=60000)
+        page.keyboard.press("Space")
     page.wait_for_function("() => window.socnavDrive.trial.status === 'running'", timeout=20000)
     uid = page.evaluate("window.socnavDrive.trial.uid")
     op = Operator(load_layout(layout), seed=seed)
@@ -61,13 +69,41 @@ def drive_trial(page, layout: str, seed: int) -> float:
     raise AssertionError(f"trial in {layout} not finished in 90 s wall")
 
 
+def practise(page, practice: dict) -> None:
+    """The familiarization as the demo study asks it: start, drive to the flag once and for
+    the study's minimum time (the operator model steering, as in a trial), then "I'm ready"."""
+    page.wait_for_function("() => window.socnavDrive.trial.status === 'ready'", timeout=60000)
+    page.keyboard.press("Space")
+    page.wait_for_function("() => window.socnavDrive.trial.status === 'running'", timeout=20000)
+    op = Operator(load_layout(practice["layout"]), seed=1)
+    seq, cmd, flag, clock = 0, Command(), not practice["goal_required"], 0.0
+    deadline = time.monotonic() + 120
+    while not (flag and clock > practice["min_drive_s"] + 0.5):
+        assert time.monotonic() < deadline, (flag, clock)
+        seq += 1
+        x, y = op.axes(cmd if not flag else Command())
+        tel = page.evaluate(DRIVE, [x, y, seq])["telemetry"]
+        if tel and tel.get("status") == "running":
+            obs = Observation.from_telemetry(tel)
+            op.perceive(obs, cmd)
+            cmd = op.command(obs.t_s)
+            flag = flag or bool(tel.get("goal_reached"))
+            clock = tel["trial_clock_s"]
+        time.sleep(0.02)
+    page.get_by_role("button", name="I'm ready for the trials").click()
+
+
 @pytest.mark.timeout(1500)
 def test_whole_protocol_in_the_browser():
     from playwright.sync_api import sync_playwright
 
     env = {"SOCNAV_TIME_SCALE": str(TIME_SCALE)}
     with ServerProcess(shards=1, env=env) as srv, sync_playwright() as p:
-        token = srv.experimenter().enrol()
+        ex = srv.experimenter()
+        config = load_demo_config().model_dump(mode="json")
+        config.update(learning_trials=6, scenarios=["crossing"], trials_per_block=1)
+        study = {"name": "demo, one trial per block", "config": config}
+        token = ex.enrol(ex.post("/api/admin/studies", study).json()["id"])
         browser = launch_chromium(p)
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         page.goto(f"{srv.base_url}/p/{token}")
@@ -86,8 +122,7 @@ def test_whole_protocol_in_the_browser():
                 page.get_by_role("checkbox").check()
                 page.get_by_role("button", name="Continue").click()
             elif kind == "trial" and step["phase"] == "familiarization":
-                page.wait_for_function("() => window.socnavDrive.trial.status === 'ready'")
-                page.get_by_role("button", name="I'm ready for the trials").click()
+                practise(page, load_demo_config().familiarization.model_dump())
             elif kind == "trial":
                 drive_trial(page, step["layout"], seed=len(seen) + seen[kind])
             elif kind == "questionnaire":
@@ -120,7 +155,7 @@ def test_whole_protocol_in_the_browser():
             raise AssertionError(f"protocol did not finish: {seen}")
         state = http.get(f"/api/p/{token}/state").json()
         assert state["participant"]["status"] == "completed"
-        assert seen["trial"] == 1 + 12 + 18
+        assert seen["trial"] == 1 + 6 + 6
         assert seen["questionnaire"] == 6 + 1  # post-block x 6, skill confidence
         assert seen["ranking"] == 4
         browser.close()

@@ -118,7 +118,7 @@ def test_a_path_out_of_view_gets_an_edge_marker_pointing_its_way(v_opt, where) -
     m = cue.marker / 16.0
     centre = m.mean(axis=0)
     tip = m[0]
-    assert (m[:, 1] > 0.7 * P.height_px).all()  # on the bottom band, inside the frame
+    assert (m[:, 1] > 0.65 * P.height_px).all()  # near the bottom band (the guidance one row up)
     assert (m[:, 0] > 0).all() and (m[:, 0] < P.width_px).all()
     if where == "left":
         assert centre[0] < P.cx_px - 50 and tip[0] < centre[0]
@@ -233,7 +233,7 @@ def test_people_face_where_they_walk(open_floor: Scene) -> None:
     on, the feet point the walking way (the body's box reaches further that side)."""
     from server.render.camera.palette import pedestrian_colours
 
-    colours = pedestrian_colours(np.array([1]), np.array([-1]))[0]  # dark hair
+    colours = pedestrian_colours(np.array([1]))[0]  # dark hair
     view = CameraView.from_robot(open_floor.params, _person((0, 0)).robot)
     uv, _ = view.project_world(np.array([[8.0, 6.0, 1.50]]))  # the face (below the hair)
     r, c = round(uv[0, 1]), round(uv[0, 0])

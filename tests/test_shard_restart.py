@@ -111,7 +111,7 @@ def _ticks(db_url: str, trial_id: int) -> list[int]:
 def test_a_killed_shard_is_replaced_and_the_trial_offered_again(shards):
     with ServerProcess(shards=shards) as srv:
         ex = srv.experimenter()
-        token = ex.enrol()
+        token = ex.enrol(ex.hall_study_id())
         first = walk_to_first_hall_trial(srv.base_url, token)
         page = Page(srv.base_url, token)
         killed: dict = {}
@@ -166,18 +166,18 @@ def test_a_killed_shard_is_replaced_and_the_trial_offered_again(shards):
         assert after[: len(killed["ticks"])] == killed["ticks"]
         assert after == list(range(1, len(after) + 1))  # no gaps, no duplicates
 
-        # the load report says it, and the shard of that index runs again
+        # the load report says it, the shard of that index runs again, and the participant's
+        # session is on a shard again (it re-attaches on its own schedule, not with `warm`)
         deadline = time.monotonic() + 120
         while True:
             stats = srv.stats()
             again = next(s for s in stats["shards"] if s["index"] == killed["shard"]["index"])
-            if again.get("warm"):
+            if again.get("warm") and sum(s["sessions"] for s in stats["shards"]) == 1:
                 break
             assert time.monotonic() < deadline, stats
             time.sleep(0.5)
         assert stats["shard_restarts"] == 1 and again["restarts"] == 1
         assert again["pid"] != killed["shard"]["pid"]
-        assert sum(s["sessions"] for s in stats["shards"]) == 1
 
         # the participant drives the new attempt to running on the live shard
         page.press_start = True

@@ -57,7 +57,9 @@ def test_a_trial_below_the_floor_pauses_and_resumes_when_the_machine_keeps_up():
     # with while the trial runs; a paused trial costs next to nothing, so the pace comes back.
     with ServerProcess(shards=1, env={"SOCNAV_TIME_SCALE": "20"}) as srv:
         exp = srv.experimenter()
-        config = {**load_demo_config().model_dump(mode="json"), "realtime_floor": FLOOR}
+        demo = load_demo_config().model_dump(mode="json")
+        practice = {**demo["familiarization"], "min_drive_s": 0.0, "goal_required": False}
+        config = {**demo, "familiarization": practice, "realtime_floor": FLOOR}
         name = f"slow-{secrets.token_hex(3)}"
         sid = exp.post("/api/admin/studies", {"name": name, "config": config}).json()["id"]
         token = exp.enrol(sid)

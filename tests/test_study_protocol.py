@@ -127,3 +127,12 @@ def test_demo_config_roundtrips_as_json(cfg):
     again = StudyConfig.model_validate_json(cfg.model_dump_json())
     assert again == cfg
     assert cfg.assist_params.kp_n == cfg.haptic_gain_kp_n
+
+
+def test_tutorial_cards_name_the_colours_of_the_studys_palette(cfg):
+    paper = cfg.tutorial("V-T").text
+    assert "red path" in paper and "green path" in paper
+    safe = cfg.model_copy(update={"cue_palette": "okabe-ito"})
+    text = safe.tutorial("V-T").text + safe.tutorial("V-B").text
+    assert "orange path" in text and "sky-blue path" in text and "orange bars" in text
+    assert "red" not in text and "green" not in text

@@ -170,6 +170,10 @@ class LiveSessionView(BaseModel):
         default=None,
         description="the experimenter's override of the loaded trial {uid, reason, by}",
     )
+    force_blocked: bool = Field(
+        default=False,
+        description="the loaded haptic trial may not start: no force device and no override",
+    )
     client: dict[str, Any] | None = Field(
         default=None, description="the page's last `stats`: fps, latency_ms, frame_age_ms, at_s"
     )

@@ -381,7 +381,7 @@ def replay(
     t = _trial(db, uid)
     cfg = service.study_config(t.participant.study)
     condition = cfg.condition(t.condition)
-    params = cfg.assist_params
+    params = cfg.assist_params_for(t.condition)
     horizon_s, step_s = params.path_horizon_s, params.path_step_s
     cols = ("tick", "t_s", "x_m", "y_m", "theta_rad", "v_mps", "nearest_clearance_m")
     out: dict[str, list[Any]] = {
@@ -498,7 +498,7 @@ def recorded_moment(db: Session, t: Trial, tick: int):
                      "type": "not_found"}],
         )  # fmt: skip
     cfg = service.study_config(t.participant.study)
-    params = cfg.assist_params
+    params = cfg.assist_params_for(t.condition)
     radii, groups = crowd_facts(db, t)
     pos = decode_peds(row.ped_pos_f32).astype(float)
     robot = RobotState(row.x_m, row.y_m, row.theta_rad, row.v_mps, row.omega_radps,

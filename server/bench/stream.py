@@ -237,7 +237,8 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
     floor_ms = machine_lag_ms_p99()
     with ServerProcess(shards=shards) as srv:
         ex = srv.experimenter()
-        tokens = [ex.enrol() for _ in range(n)]
+        study = ex.hall_study_id()
+        tokens = [ex.enrol(study) for _ in range(n)]
         for tok in tokens:
             walk_to_first_hall_trial(srv.base_url, tok)
         ctx = mp.get_context("spawn")

@@ -484,6 +484,7 @@ class LiveRuntime:
             "device_name": None if hello is None else hello.device_name,
             "force_device": sess.force_device,
             "force_override": sess.force_override,
+            "force_blocked": self.start_blocked(sess) is not None,
             "client": sess.client_stats or None,
         }
 

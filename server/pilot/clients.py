@@ -167,6 +167,21 @@ class Experimenter:
         studies = self.http.get("/api/admin/studies").json()
         return next(s["id"] for s in studies if s["name"] == DEMO_STUDY_NAME)
 
+    def hall_study_id(self) -> int:
+        """A study with the demo's protocol but no minimum practice ("ready" ends the
+        familiarization at once), created on first use: for tests and benches that begin at
+        the first hall trial (`walk_to_first_hall_trial`), not at the practice."""
+        from server.study.config import load_demo_config
+
+        name = "demo without minimum practice"
+        for s in self.http.get("/api/admin/studies").json():
+            if s["name"] == name:
+                return s["id"]
+        cfg = load_demo_config()
+        fam = cfg.familiarization.model_copy(update={"min_drive_s": 0.0, "goal_required": False})
+        config = cfg.model_copy(update={"familiarization": fam}).model_dump(mode="json")
+        return self.post("/api/admin/studies", {"name": name, "config": config}).json()["id"]
+
     def enrol(self, study_id: int | None = None) -> str:
         """Enrol a participant; their access token."""
         sid = study_id if study_id is not None else self.demo_study_id()
@@ -175,7 +190,8 @@ class Experimenter:
 
 def walk_to_first_hall_trial(base_url: str, token: str, timeout_s: float = 60.0) -> dict:
     """Consent (HTTP), then end the familiarization drive (websocket `ready`): the participant
-    is at learning trial 1, in a hall with people. Returns that trial's `trial` message."""
+    is at learning trial 1, in a hall with people. Returns that trial's `trial` message. The
+    study must accept "ready" at once (no minimum practice: `Experimenter.hall_study_id`)."""
     import websockets
 
     with httpx.Client(base_url=base_url, timeout=30.0) as http:

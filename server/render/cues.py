@@ -19,7 +19,9 @@ How a path is drawn (docs/camera.md, "Conditions and overlays"):
 - when the path's end is not in the image (it leaves the view, lies under the camera, turns
   in place or backs up) an edge marker: an arrowhead on the bottom band of the image whose
   column and direction follow the bearing of the path's end from the robot (ahead: up, left:
-  left, behind: down); a path of no length and no turn (stop) gets a bar.
+  left, behind: down); a path of no length and no turn (stop) gets a bar. The guidance's
+  marker sits one marker row above the operator's, and markers are drawn over both ribbons,
+  so a marker is never covered by the other path.
 
 Visibility: the guidance of a condition is its red trajectory (`guidance_path`, shown while
 `decision.guidance_visible`) and / or its steering bars (`steering_bars`, shown while
@@ -264,12 +266,19 @@ def _end_in_image(view: CameraView, end: np.ndarray) -> bool:
 
 
 def _marker(
-    robot: RobotState, command: Command, pts: np.ndarray, params: CameraParams, style: OverlayStyle
+    robot: RobotState,
+    command: Command,
+    pts: np.ndarray,
+    params: CameraParams,
+    style: OverlayStyle,
+    lifted: bool = False,
 ) -> np.ndarray:
-    """The edge marker of a path whose end is not in the image: pixel polygon (float)."""
+    """The edge marker of a path whose end is not in the image: pixel polygon (float). A
+    `lifted` marker (the guidance's) sits one row of markers above the band, so that two paths
+    ending on the same bearing keep both markers in sight."""
     h, w = params.height_px, params.width_px
     size = style.marker_px * h / 540.0
-    row = style.marker_band_frac * (h - 1)
+    row = style.marker_band_frac * (h - 1) - (2.4 * size if lifted else 0.0)
     span = style.marker_span_frac * w
     centre = 0.5 * (w - 1)
     end = pts[-1] - pts[0]
@@ -310,7 +319,8 @@ def _path_cue(
     pts = display_path(robot, command, path, style.min_path_m)
     cue = PathCue(name)
     if pts.shape[0] == 0 or not _end_in_image(view, pts[-1]):
-        uv = _marker(robot, command, pts if pts.shape[0] else np.zeros((1, 2)), view.params, style)
+        end = pts if pts.shape[0] else np.zeros((1, 2))
+        uv = _marker(robot, command, end, view.params, style, lifted=name == "guidance_path")
         cue.marker = np.round(uv * 16.0).astype(np.int32)
         cue.marker_px2 = _polygon_area(uv)
         if not ribbon and cue.marker_px2 >= MIN_VISIBLE_PX2:

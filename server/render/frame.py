@@ -71,5 +71,6 @@ class FrameRenderer:
         return encode_jpeg(img, self.jpeg_quality)
 
     def map_jpeg(self, state: WorldState, decision: Decision, layout: Layout) -> bytes:
-        """The experimenter's top-down view, JPEG-encoded."""
-        return encode_jpeg(draw_map(layout, state, decision), self.jpeg_quality)
+        """The experimenter's top-down view, JPEG-encoded (no world time on it: the monitor
+        shows the trial clock)."""
+        return encode_jpeg(draw_map(layout, state, decision, world_time=False), self.jpeg_quality)

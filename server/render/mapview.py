@@ -83,8 +83,11 @@ def draw_map(
     width_px: int = 960,
     height_px: int = 540,
     base: np.ndarray | None = None,
+    world_time: bool = True,
 ) -> np.ndarray:
-    """The top-down view of `state` (a new image; `base` is a cached `static_map`)."""
+    """The top-down view of `state` (a new image; `base` is a cached `static_map`), stamped
+    with the world's time since reset unless `world_time` is false (the live monitor's map:
+    the monitor shows the trial clock, the one clock of a trial, beside it)."""
     img = (base if base is not None else static_map(layout, width_px, height_px)).copy()
     f = MapFrame(layout, width_px, height_px)
     s = f.scale
@@ -111,7 +114,7 @@ def draw_map(
             img, [f.px(decision.guidance_path)], False, RED_BGR, thick, cv2.LINE_AA, SHIFT
         )
 
-    colours = pedestrian_colours(np.asarray(state.ped_ids), groups) if pos.shape[0] else []
+    colours = pedestrian_colours(np.asarray(state.ped_ids)) if pos.shape[0] else []
     radii = np.asarray(state.ped_radius_m).reshape(-1)
     for i in range(pos.shape[0]):
         c = f.px(pos[i])[0]
@@ -134,11 +137,12 @@ def draw_map(
     if decision is not None and decision.velocity_space is not None:
         size = round(0.36 * min(width_px, height_px))
         _inset(img, decision.velocity_space, rb.theta_rad, width_px - size - 8, 8, size)
-    x0, y0 = f.pt(0.0, 0.0)
-    cv2.putText(
-        img, f"t = {state.t_s:5.1f} s", (x0 + 6, y0 - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-        INK_BGR, 1, cv2.LINE_AA,
-    )  # fmt: skip
+    if world_time:
+        x0, y0 = f.pt(0.0, 0.0)
+        cv2.putText(
+            img, f"t = {state.t_s:5.1f} s", (x0 + 6, y0 - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+            INK_BGR, 1, cv2.LINE_AA,
+        )  # fmt: skip
     return img
 
 

@@ -144,13 +144,14 @@ def draw_overlays(
         cv2.fillPoly(img, polys, colours.footprint, cv2.LINE_8, 4)
         report.drawn.append("footprint")
     cues = report.cues = cue_geometry(condition, decision, state, params, s)
+    path_bgr = {"operator_path": colours.operator_path, "guidance_path": colours.guidance}
     for cue in cues.paths:  # the operator's path first, the guidance over it
-        bgr = colours.operator_path if cue.name == "operator_path" else colours.guidance
         if cue.ribbon:
-            cv2.fillPoly(img, cue.ribbon, bgr, cv2.LINE_8, 4)
-        if cue.marker is not None:
-            cv2.fillPoly(img, [cue.marker], bgr, cv2.LINE_8, 4)
+            cv2.fillPoly(img, cue.ribbon, path_bgr[cue.name], cv2.LINE_8, 4)
         report.drawn.append(cue.name)  # type: ignore[arg-type]
+    for cue in cues.paths:  # edge markers over both ribbons: a tight turn's path is only its
+        if cue.marker is not None:  # marker, which the other path's ribbon must not cover
+            cv2.fillPoly(img, [cue.marker], path_bgr[cue.name], cv2.LINE_8, 4)
 
     h, w_px = img.shape[:2]
     if cues.bars_px is not None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import secrets
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import timedelta
 from functools import lru_cache
 from typing import Any
@@ -233,7 +233,35 @@ def compute_state(session: Session, p: Participant) -> ParticipantState:
                 break
     if p.status in INACTIVE:
         current = None
+    if isinstance(current, QuestionnaireStep):
+        current = _without_force_items(cfg, current, latest)
     return ParticipantState(p, cfg, steps, current, index, latest, brk, done_ids)
+
+
+def _without_force_items(
+    cfg: StudyConfig, step: QuestionnaireStep, latest: dict[tuple[str, int], Trial]
+) -> QuestionnaireStep:
+    """The block's questionnaire as asked: when a trial of the block ran without force (no
+    force device, the experimenter's recorded override), the items about the force (those whose
+    conditions all render force, e.g. `applies_to: ["haptic"]`) are not asked but stored as
+    missing, as for a condition they do not apply to."""
+    ran_without_force = any(
+        t.block == step.block and (t.metrics or {}).get("without_force")
+        for (phase, _), t in latest.items()
+        if phase == "testing"
+    )
+    if not ran_without_force:
+        return step
+    about_force = {
+        i.id for i in step.items if all(cfg.condition(c).haptic for c in cfg.resolve(i.applies_to))
+    }
+    if not about_force:
+        return step
+    return replace(
+        step,
+        items=tuple(i for i in step.items if i.id not in about_force),
+        skipped=step.skipped + tuple(i for i in step.items if i.id in about_force),
+    )
 
 
 def _lock(session: Session, p: Participant) -> None:
@@ -493,7 +521,7 @@ def trial_spec(t: Trial, cfg: StudyConfig, reason: str | None = None) -> TrialSp
         seed=t.seed,
         show_condition=cfg.show_condition_name,
         time_limit_s=fam.time_limit_s if practice else None,
-        assist=cfg.assist_params,
+        assist=cfg.assist_params_for(t.condition),
         cue_palette=cfg.cue_palette,
         attempt=t.attempt,
         reason=reason,

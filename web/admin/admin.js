@@ -9,7 +9,7 @@
 //   #/audit              the hash-chained audit log
 
 import { ApiError, api, h, num, setCsrf, when } from "./api.js";
-import { LiveMonitor } from "./monitor.js";
+import { LiveMonitor, deviceText } from "./monitor.js";
 import { boxPlot, participantKey, pathsFigure } from "./plots.js";
 import { replayPlayer } from "./replay.js";
 
@@ -184,6 +184,19 @@ function progressCell(p) {
 /** A condition order "MC → H → …" that wraps only between conditions (never inside "V-T"). */
 function orderText(conditions) {
   return conditions.map((c, i) => [i ? " → " : "", h("span", { class: "cond" }, c)]);
+}
+
+/** A live session's Device cell: what is on the device channel, and whether the loaded haptic
+ * trial is held for want of a force device (or runs on the experimenter's override). */
+function deviceCell(s) {
+  const what = deviceText(s);
+  if (s.force_blocked) {
+    return h("span", {}, `${what} `, h("span", { class: "badge status-withdrawn", title: "The haptic trial cannot start: connect a force device or override on the monitor" }, "blocked: needs force"));
+  }
+  if (s.force_override && s.trial && s.force_override.uid === s.trial.uid) {
+    return h("span", {}, `${what} `, h("span", { class: "badge status-locked", title: s.force_override.reason }, "without force (override)"));
+  }
+  return what;
 }
 
 function statusBadge(status) {
@@ -801,7 +814,7 @@ async function liveView() {
               : `${num(s.trial_clock_s, 1)} s`,
         ),
         h("td", {}, s.browser_connected ? "connected" : "not connected"),
-        h("td", {}, s.device_connected ? "connected" : "none"),
+        h("td", {}, deviceCell(s)),
         h("td", { class: "num" }, `${tel.intimate_intrusions ?? "–"} / ${tel.personal_intrusions ?? "–"}`),
         h("td", { class: "num" }, num(tel.disagreement, 2)),
         h("td", {}, b),

@@ -21,6 +21,13 @@ function readHeader(buf) {
   };
 }
 
+/** What is on a session's device channel, from its connection state (the monitor's Device
+ * field and the session list's Device column): "falcon (Novint Falcon), renders force". */
+export function deviceText(m) {
+  const kind = m.device ? `${m.device}${m.device_name ? ` (${m.device_name})` : ""}` : "none";
+  return `${kind}, ${m.force_device ? "renders force" : "no force"}`;
+}
+
 /** One monitor panel: camera and map canvases, the telemetry readout, connection state. */
 export class LiveMonitor {
   constructor(session, { onClose, onClock } = {}) {
@@ -29,12 +36,11 @@ export class LiveMonitor {
     this.frames = { camera: 0, map: 0 };
     this.closed = false;
     this.onClose = onClose;
-    // the trial clock: one source (the telemetry's trial_clock_s), shown in the telemetry, in
-    // the map's caption and over the map's own time stamp, and passed to the session list
+    // the trial clock: one source (the telemetry's trial_clock_s), shown in the telemetry and
+    // the map's caption (the live map carries no time of its own), and passed to the list
     this.onClock = onClock;
     this.clockText = null;
     this.mapClock = h("span", { "data-field": "map-clock" }, "–");
-    this.layout = null;
     this.canvases = {
       camera: h("canvas", {
         width: 960,
@@ -203,7 +209,6 @@ export class LiveMonitor {
       this.fields.trial.textContent = parts.join(" · ");
     }
     if (k.condition) this.fields.condition.textContent = k.condition;
-    this.loadLayout(k.layout);
     if (t.status) this.fields.status.textContent = t.status;
     if ("start_blocked" in t || "pause_reason" in t) this.showAlert(t);
   }
@@ -231,10 +236,8 @@ export class LiveMonitor {
       f.connection.textContent = `${yes(m.browser_connected)} / ${yes(m.device_connected)}`;
     }
     if ("force_device" in m) {
-      const kind = m.device ? `${m.device}${m.device_name ? ` (${m.device_name})` : ""}` : "none";
-      const force = m.force_device ? "renders force" : "no force";
       const over = m.force_override ? `; override: ${m.force_override.reason}` : "";
-      f.device.textContent = `${kind}, ${force}${over}`;
+      f.device.textContent = `${deviceText(m)}${over}`;
     }
     if ("realtime_factor" in m) {
       const rf = m.realtime_factor;
@@ -255,41 +258,6 @@ export class LiveMonitor {
     if (this.onClock) this.onClock(text);
   }
 
-  /** The hall layout of the watched trial (for stamping the map), fetched once per layout. */
-  loadLayout(name) {
-    if (!name || (this.layout && this.layout.name === name) || this.layoutLoading === name) return;
-    this.layoutLoading = name;
-    fetch(`/api/admin/layouts/${encodeURIComponent(name)}`, { credentials: "same-origin" })
-      .then((r) => (r.ok ? r.json() : null))
-      .then((lay) => {
-        if (lay) this.layout = lay;
-      })
-      .catch(() => {})
-      .finally(() => (this.layoutLoading = null));
-  }
-
-  /** Cover the map image's own time stamp (the world's time since reset, drawn by the server
-   * at the hall's bottom-left corner: server/render/mapview.py) with the trial clock. */
-  stampMapClock(canvas) {
-    const lay = this.layout;
-    if (!lay || !this.clockText) return;
-    const margin = 12; // mapview.MapFrame's margin_px
-    const [wM, hM] = lay.size_m;
-    const scale = Math.min((canvas.width - 2 * margin) / wM, (canvas.height - 2 * margin) / hM);
-    const x0 = Math.round(0.5 * (canvas.width - scale * wM));
-    const y0 = Math.round(0.5 * (canvas.height - scale * hM) + hM * scale);
-    const ctx = canvas.getContext("2d");
-    const text = `trial ${this.clockText}`;
-    const px = Math.max(13, Math.round(canvas.height / 27)); // legible once the map is scaled
-    ctx.font = `600 ${px}px system-ui, sans-serif`;
-    const w = Math.max(118, ctx.measureText(text).width + 10);
-    ctx.fillStyle = "rgba(255,255,255,.94)";
-    ctx.fillRect(x0 + 2, y0 - 8 - px - 4, w, px + 9); // covers the server's "t = ..." stamp
-    ctx.fillStyle = "#282828";
-    ctx.textBaseline = "alphabetic";
-    ctx.fillText(text, x0 + 6, y0 - 8);
-  }
-
   async onFrame(buf) {
     if (buf.byteLength <= HEADER_BYTES) return;
     const head = readHeader(buf);
@@ -306,7 +274,6 @@ export class LiveMonitor {
       }
       canvas.getContext("2d").drawImage(bitmap, 0, 0);
       bitmap.close();
-      if (view === "map") this.stampMapClock(canvas);
       this.frames[view] += 1;
       this.frameCount.textContent =
         `${this.frames.camera} camera / ${this.frames.map} map frames`;

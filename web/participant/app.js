@@ -79,6 +79,7 @@ const client = new SessionClient({
 });
 drive.client = client;
 window.socnavDrive = drive; // for debugging and the browser tests
+window.socnavPage = { shown: 0 }; // how many step states the page has shown (the same)
 drive.onBreak = startBreak;
 
 /** Start a break (from the driving view, before a trial). */
@@ -121,7 +122,12 @@ function showProgress(p, step) {
 
 function show(state) {
   const step = state.step;
+  // The same page again (a reconnect's or a sync's "step" message): keep the view, so what the
+  // participant has ticked or typed on it stays.
+  const same = step.kind !== "trial" && !$("page").hidden && currentStep !== null &&
+    JSON.stringify(step) === JSON.stringify(currentStep);
   currentStep = step;
+  window.socnavPage.shown += 1;
   showProgress(state.progress, step);
   const cond = $("condition");
   const label = step.condition_label || step.condition;
@@ -138,6 +144,7 @@ function show(state) {
     drive.show(step);
     return;
   }
+  if (same) return;
   drive.hide();
   page.hidden = false;
   page.replaceChildren();

@@ -1,8 +1,10 @@
 """Colours (BGR uint8) shared by the camera and the map view, so a person looks the same in both.
 
-Walking alone, pedestrian i gets a hue from the golden-angle sequence of its id; members of a
-ground-truth group share their group's hue and differ in lightness, so a group reads as a
-colour family. Group hues come from a different offset of the same sequence.
+Pedestrian i's shirt gets a hue from the golden-angle sequence of its id, whether or not it
+walks in a group: people who walk together dress as they like, so clothes are no group cue in
+the camera (the participant reads groups from who walks together, in every condition). Only
+the experimenter's map outlines the ground-truth groups, in hues from a different offset of
+the same sequence.
 """
 
 from __future__ import annotations
@@ -25,12 +27,9 @@ def _hsv_bgr(h: float, s: float, v: float) -> tuple[int, int, int]:
 
 
 @cache
-def shirt_bgr(ped_id: int, group_id: int, rank_in_group: int = 0) -> tuple[int, int, int]:
+def shirt_bgr(ped_id: int) -> tuple[int, int, int]:
     """The shirt colour of a pedestrian (BGR)."""
-    if group_id < 0:
-        return _hsv_bgr(ped_id * _GOLDEN, 0.55 + 0.3 * ((ped_id * 7) % 3) / 2, 0.85)
-    v = (0.95, 0.7, 0.82, 0.6)[rank_in_group % 4]
-    return _hsv_bgr(0.13 + group_id * _GOLDEN * 1.5, 0.85, v)
+    return _hsv_bgr(ped_id * _GOLDEN, 0.55 + 0.3 * ((ped_id * 7) % 3) / 2, 0.85)
 
 
 @cache
@@ -39,31 +38,20 @@ def group_bgr(group_id: int) -> tuple[int, int, int]:
     return _hsv_bgr(0.13 + group_id * _GOLDEN * 1.5, 0.75, 0.7)
 
 
-def pedestrian_colours(
-    ids: np.ndarray, groups: np.ndarray
-) -> list[dict[str, tuple[int, int, int]]]:
+def pedestrian_colours(ids: np.ndarray) -> list[dict[str, tuple[int, int, int]]]:
     """Per pedestrian: {"shirt", "trousers", "skin", "hair"} BGR tuples."""
-    members: dict[int, list[int]] = {}
-    for pid, gid in zip(ids.tolist(), groups.tolist(), strict=True):
-        members.setdefault(gid, []).append(pid)
-    rank = {gid: {pid: i for i, pid in enumerate(sorted(m))} for gid, m in members.items()}
-    out = []
-    for pid, gid in zip(ids.tolist(), groups.tolist(), strict=True):
-        r = rank[gid][pid]
-        out.append(
-            {
-                "shirt": shirt_bgr(pid, gid, r),
-                "trousers": TROUSERS_BGR[(pid * 3) % len(TROUSERS_BGR)],
-                "skin": SKIN_BGR[(pid * 5 + 1) % len(SKIN_BGR)],
-                "hair": HAIR_BGR[(pid * 2 + 3) % len(HAIR_BGR)],
-            }
-        )
-    return out
+    return [
+        {
+            "shirt": shirt_bgr(pid),
+            "trousers": TROUSERS_BGR[(pid * 3) % len(TROUSERS_BGR)],
+            "skin": SKIN_BGR[(pid * 5 + 1) % len(SKIN_BGR)],
+            "hair": HAIR_BGR[(pid * 2 + 3) % len(HAIR_BGR)],
+        }
+        for pid in ids.tolist()
+    ]
 
 
 @lru_cache(maxsize=64)
-def pedestrian_colours_cached(
-    ids: tuple[int, ...], groups: tuple[int, ...]
-) -> list[dict[str, tuple[int, int, int]]]:
-    """`pedestrian_colours` memoised on (ids, groups) tuples (they rarely change)."""
-    return pedestrian_colours(np.asarray(ids), np.asarray(groups))
+def pedestrian_colours_cached(ids: tuple[int, ...]) -> list[dict[str, tuple[int, int, int]]]:
+    """`pedestrian_colours` memoised on the ids tuple (it rarely changes)."""
+    return pedestrian_colours(np.asarray(ids))

@@ -61,8 +61,6 @@ GRID_BANDS_M = ((0.0, 4.0), (4.0, 7.0), (7.0, 10.0))
 """Camera-depth bands of the grid, fading into the floor; none beyond (it would alias)."""
 BASEBOARD_M = 0.12
 SHADOW_M = 0.28
-GROUP_RING_M = 0.55
-"""A group's floor ring: the convex hull of discs of this radius around its members."""
 HAZE_MAX = 0.6
 HAZE_SCALE_M = 18.0
 LIGHT_DIR = np.array([0.45, 0.8])
@@ -682,13 +680,10 @@ class Scene:
         out[..., 0] = c0[:, None, None, 0] + lat
         out[..., 1] = c0[:, None, None, 1] - hgt * math.cos(pitch)
         out[..., 2] = c0[:, None, None, 2] - hgt * math.sin(pitch)
-        ck = (
-            tuple(np.asarray(state.ped_ids).tolist()),
-            tuple(np.asarray(state.ped_group).tolist()),
-        )
+        ck = tuple(np.asarray(state.ped_ids).tolist())
         bgr = self._bgr_cache.get(ck)
         if bgr is None:
-            palette = pedestrian_colours_cached(*ck)
+            palette = pedestrian_colours_cached(ck)
             bgr = np.array([[c[k] for k in PERSON_COLOURS] for c in palette], dtype=np.float64)
             if len(self._bgr_cache) > 64:
                 self._bgr_cache.clear()
