@@ -11,6 +11,7 @@ A file looks like (metres, radians; polygons are lists of [x, y] vertices, eithe
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from pathlib import Path
 
@@ -80,6 +81,10 @@ class Layout(_Strict):
     def obstacles(self) -> tuple[Obstacle, ...]:
         """Walls then tables: everything static that the robot and people collide with."""
         return self.walls + self.tables
+
+    def at_goal(self, x_m: float, y_m: float) -> bool:
+        """The robot's centre at (x_m, y_m) has reached the goal (within `goal_radius_m`)."""
+        return math.hypot(x_m - self.goal.x_m, y_m - self.goal.y_m) <= self.goal_radius_m
 
 
 def list_layouts() -> list[str]:

@@ -72,7 +72,6 @@ class World:
         self._v = 0.0
         self._omega = 0.0
         self._robot_vel = np.zeros(2)
-        self._goal = np.array([self.layout.goal.x_m, self.layout.goal.y_m])
         self._ped_pos = np.array(spec.pos_m, dtype=np.float64)
         self._ped_vel = np.array(spec.vel_mps, dtype=np.float64)
         self.physics = Physics(
@@ -194,9 +193,7 @@ class World:
         pos.flags.writeable = False
         vel = self._ped_vel.copy()
         vel.flags.writeable = False
-        goal_reached = math.hypot(x - self._goal[0], y - self._goal[1]) <= (
-            self.layout.goal_radius_m
-        )
+        goal_reached = self.layout.at_goal(x, y)
         return WorldState(
             tick=self._tick,
             t_s=self._tick * DT_S,

@@ -60,6 +60,23 @@ def test_from_csv_writes_summary_tables_and_figures(tmp_path: Path) -> None:
     json.loads((out / "summary.json").read_text(), parse_constant=lambda c: 1 / 0)  # no NaN
 
 
+def test_from_csv_without_config_knows_which_way_the_paper_measures_point(tmp_path: Path) -> None:
+    """Without a config, a known measure keeps its direction: fewer intrusions are better, so
+    the lowest mean is the one marked best."""
+    rows = ["participant,condition,measure,value"]
+    for i in range(12):
+        rows += [f"p{i},MC,intimate_intrusions,{2.0 + i / 10}", f"p{i},H,intimate_intrusions,0.{i}"]
+    data = tmp_path / "m.csv"
+    data.write_text("\n".join(rows) + "\n")
+    code, stdout, _ = analyze("--from-csv", str(data), "--out", str(tmp_path / "o"))
+    assert code == 0, stdout
+    m = json.loads((tmp_path / "o" / "summary.json").read_text())["measures"]["intimate_intrusions"]
+    assert m["negative"] is True and m["friedman"]["p"] < 0.05
+    table = (tmp_path / "o" / "table1.html").read_text()
+    assert f'<td class="best"><strong>{m["mean"]["H"]:.2f}</strong></td>' in table
+    assert f"<strong>{m['mean']['MC']:.2f}</strong>" not in table
+
+
 def test_exact_option_changes_the_posthoc_method(tmp_path: Path) -> None:
     code, _, _ = analyze("--from-csv", str(DATA / "small_n_measures.csv"), "--out", str(tmp_path),
                          "--exact")  # fmt: skip

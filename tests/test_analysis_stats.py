@@ -151,3 +151,45 @@ def test_kendall_w_equals_the_tie_corrected_concordance_formula() -> None:
     ties = sum(float(np.sum(c**3 - c)) for c in (np.unique(r, return_counts=True)[1] for r in data))
     w = 12 * s / (n**2 * (k**3 - k) - n * ties)
     assert stats.friedman(data).kendall_w == pytest.approx(w, rel=1e-12)
+
+
+def test_paired_bootstrap_brackets_the_mean_difference_and_is_reproducible():
+    from server.analysis.stats import paired_bootstrap
+
+    rng = np.random.default_rng(1)
+    a = rng.normal(2.0, 0.5, 10)
+    b = a - 1.0 + rng.normal(0.0, 0.2, 10)
+    d = paired_bootstrap(a, b)
+    assert d.n == 10 and abs(d.mean - float(np.mean(b - a))) < 1e-12
+    assert d.ci_low < d.mean < d.ci_high < 0.0  # clearly lower, and the CI says so
+    assert paired_bootstrap(a, b) == d
+    same = paired_bootstrap(a, a + rng.normal(0.0, 0.2, 10))
+    assert same.ci_low < 0.0 < same.ci_high
+    one = paired_bootstrap(np.array([1.0, np.nan]), np.array([2.0, 3.0]))
+    assert one.n == 1 and one.mean == 1.0 and np.isnan(one.ci_low)
+
+
+def test_friedman_power_grows_with_the_study_size_and_knows_no_effect() -> None:
+    rng = np.random.default_rng(3)
+    people = rng.normal(0.0, 1.0, size=(30, 1))
+    effect = people + np.array([0.0, 0.4, 0.8]) + rng.normal(0.0, 1.0, size=(30, 3))
+    curve = stats.friedman_power(effect, [5, 15, 40], resamples=400, seed=1)
+    assert curve[5] < curve[15] < curve[40] and curve[40] > 0.8
+    tied = np.repeat(people, 3, axis=1)  # every participant the same in every condition
+    assert stats.friedman_power(tied, [10], resamples=50)[10] == 0.0
+    same = people + rng.normal(0.0, 1.0, size=(30, 3))  # no effect: about alpha
+    assert stats.friedman_power(same, [15], resamples=400, seed=2)[15] < 0.2
+    with pytest.raises(ValueError, match="sizes"):
+        stats.friedman_power(effect, [1])
+
+
+def test_friedman_power_counts_the_studies_friedman_finds_significant() -> None:
+    """The vectorised statistic is `friedman`'s: the same rows resampled, the same count."""
+    rng = np.random.default_rng(5)
+    data = np.round(
+        rng.normal(0.0, 1.0, size=(12, 4)) + np.array([0.0, 0.3, 0.6, 0.0]), 1
+    )  # with ties
+    curve = stats.friedman_power(data, [8], resamples=200, seed=9)
+    idx = np.random.default_rng(9).integers(0, 12, size=(200, 8))
+    expected = np.mean([stats.friedman(data[i]).p < 0.05 for i in idx])
+    assert curve[8] == expected

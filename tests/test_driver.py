@@ -71,6 +71,35 @@ def test_participants_differ_and_each_draw_is_reproducible_and_within_bounds():
     assert 0.2 < wide < 0.4 and np.all((detours <= 0.8) | (detours >= 2.5))
 
 
+def test_a_cohort_spans_the_population_and_each_member_still_follows_it():
+    from scipy.stats import ks_2samp
+
+    population = load_population()
+    cohorts = [population.draw_cohort(15, np.random.default_rng(s)) for s in range(200)]
+    # every cohort: one value in each fifteenth of each trait's distribution, so the mixture's
+    # 30 % component (wide detours) has 4 or 5 of the 15, never none or many
+    wide = [sum(t.route_detour_m >= 2.5 for t in c) for c in cohorts]
+    assert set(wide) <= {4, 5}
+    speed = population.traits["v_cruise_mps"]
+    for c in cohorts[:20]:
+        slices = sorted(min(14, int(15 * _cdf(speed, t.v_cruise_mps))) for t in c)
+        assert slices == list(range(15))
+    # one member, over cohorts, is distributed as a single draw is
+    first = [c[0].v_cruise_mps for c in cohorts]
+    single = [population.draw(np.random.default_rng(1000 + s)).v_cruise_mps for s in range(200)]
+    assert ks_2samp(first, single).pvalue > 0.01
+    assert population.draw_cohort(15, np.random.default_rng(3)) == cohorts[3]
+    with pytest.raises(ValueError, match="n: a cohort"):
+        population.draw_cohort(0, np.random.default_rng(0))
+
+
+def _cdf(d, x: float) -> float:
+    """The clipped normal's cumulative probability at x (inverse of `quantile`)."""
+    from statistics import NormalDist
+
+    return NormalDist(d.mean, d.sd).cdf(x) if d.low < x < d.high else float(x >= d.high)
+
+
 QUIET = DriverTraits(noise_v=0.0, noise_omega=0.0, reaction_s=0.4, stick_tau_s=0.0)
 
 

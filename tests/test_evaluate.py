@@ -18,6 +18,8 @@ MEASURES = {
     "intimate_intrusions",
     "personal_intrusions",
     "robot_initiated_intimate_per_min",
+    "robot_initiated_intimate_per_10m",
+    "robot_initiated_personal_per_min",
     "collisions",
 }
 
@@ -39,28 +41,70 @@ def test_the_summary_is_over_participants_of_their_trial_means():
     assert out["MC"]["success_rate"] == 0.75 and out["MC"]["trials"] == 4
 
 
-def test_conditions_without_a_cue_model_are_refused_by_name():
-    result = CliRunner().invoke(app, ["evaluate", "--conditions", "MC,H", "--json"])
+def test_unknown_conditions_and_presets_are_refused_by_name():
+    result = CliRunner().invoke(app, ["evaluate", "--conditions", "MC,X-Y", "--json"])
     assert result.exit_code == 2
-    assert "conditions: H cannot be evaluated" in result.output
+    assert "conditions: unknown condition(s) X-Y (known: MC, H, V-T, V-B, HV-T, HV-B)" in (
+        result.output
+    )
+    result = CliRunner().invoke(app, ["evaluate", "--assistant", "fancy", "--json"])
+    assert result.exit_code == 2 and "unknown assistant preset 'fancy'" in result.output
+    result = CliRunner().invoke(app, ["evaluate", "--power", "10,x", "--json"])
+    assert result.exit_code == 2 and "--power: not a list of whole numbers" in result.output
 
 
 @pytest.mark.slow
-def test_evaluate_prints_the_paper_row_beside_the_simulated_one():
+def test_evaluate_prints_the_paper_row_beside_the_simulated_one(tmp_path):
+    """Two participants, MC and HV-T: the paper's values beside each measure, the Friedman
+    test per measure (with the paper's), the paired difference from MC, and the files."""
     result = CliRunner().invoke(
-        app, ["evaluate", "--participants", "2", "--seed", "11", "--conditions", "MC", "--json"]
+        app,
+        [
+            "evaluate",
+            "--participants",
+            "2",
+            "--seed",
+            "11",
+            "--conditions",
+            "MC,HV-T",
+            "--json",
+            "--out",
+            str(tmp_path),
+            "--power",
+            "5,20",
+        ],
     )
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)
-    assert out["participants"] == 2 and out["seed"] == 11
-    mc = out["conditions"]["MC"]
+    assert out["participants"] == 2 and out["seed"] == 11 and out["assistant"] == "default"
+    mc, hvt = out["conditions"]["MC"], out["conditions"]["HV-T"]
     assert set(mc) >= MEASURES and mc["trials"] == 6  # 3 testing trials each
     assert mc["path_length_m"]["paper_mean"] == 17.99 and mc["path_length_m"]["paper_sd"] == 1.92
     assert 10.0 < mc["path_length_m"]["mean"] < 40.0 and mc["trial_time_s"]["sd"] is not None
     assert 0.0 <= mc["success_rate"] <= 1.0
+    assert "mean_disagreement" not in mc  # no assistant in manual control
+    d = hvt["mean_disagreement"]
+    assert (d["paper_mean"], d["paper_sd"]) == (0.30, 0.183) and 0.0 < d["mean"] < 1.0
+    time_test = out["measures"]["trial_time_s"]
+    assert time_test["conditions"] == ["MC", "HV-T"] and time_test["n"] == 2
+    assert 0.0 <= time_test["friedman"]["p"] <= 1.0 and time_test["friedman"]["df"] == 1
+    assert time_test["paper_friedman"] == {"df": 5.0, "statistic": 7.29, "p": 0.199}
+    assert [(r["a"], r["b"]) for r in time_test["posthoc"]] == [("MC", "HV-T")]
+    paired = out["paired_against_mc"]["HV-T"]["trial_time_s"]
+    assert paired["n"] == 2 and paired["ci_low"] <= paired["mean"] <= paired["ci_high"]
+    power = out["power"]
+    assert power["sizes"] == [5, 20] and power["resamples"] == 1000
+    assert set(power["by_measure"]["trial_time_s"]) == {"5", "20"}
+    assert all(0.0 <= p <= 1.0 for p in power["by_measure"]["trial_time_s"].values())
     ref = out["standing_reference"]
-    assert ref["trials"] == 6 and ref["intimate_intrusions_per_trial"] >= 0.0
-    assert "evaluate [" in result.stderr and "6/12 runs" in result.stderr
+    assert ref["trials"] == 12 and ref["intimate_intrusions_per_trial"] >= 0.0
+    assert "evaluate [" in result.stderr and "12/24 runs" in result.stderr
+    table = (tmp_path / "table1.csv").read_text().splitlines()
+    assert table[0] == "measure,source,row,MC,HV-T,friedman_chi2,df,p"
+    assert any(r.startswith("trial_time_s,paper,M,41.57,49.68,7.29,5.0,0.199") for r in table)
+    assert "simulated participants" in (tmp_path / "table1.html").read_text()
+    assert (tmp_path / "table1.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "evaluation.json").read_text()) == out
 
 
 @pytest.mark.slow

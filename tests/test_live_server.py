@@ -28,7 +28,7 @@ def server():
 
 @pytest.fixture
 def hall_token(server) -> str:
-    tok = server.exp.enrol()
+    tok = server.exp.enrol(server.exp.hall_study_id())
     walk_to_first_hall_trial(server.base_url, tok)
     return tok
 
@@ -255,7 +255,8 @@ def test_sigkill_mid_trial_keeps_samples_and_the_participant_resumes(tmp_path):
     srv = ServerProcess(database_url=db, shards=1)
     srv.start()
     try:
-        tok = srv.experimenter().enrol()
+        exp = srv.experimenter()
+        tok = exp.enrol(exp.hall_study_id())
         walk_to_first_hall_trial(srv.base_url, tok)
         hs = HeadlessSession(srv.base_url, tok)
         hs.x = 0.8

@@ -219,7 +219,8 @@ def _analyze_and_check(db_url: str, study: str, out: Path, participants: int) ->
 
 
 def _check_pilot(r: subprocess.CompletedProcess, participants: int, trials_each: int) -> dict:
-    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-4000:])
+    if r.returncode != 0:  # its own lines: an assertion's repr would cut the reason short
+        pytest.fail(f"pilot failed:\n{r.stderr[-4000:]}", pytrace=False)
     summary = json.loads(r.stdout)
     assert summary["participants"] == participants
     assert summary["completed"] == participants, summary["per_participant"]
@@ -296,15 +297,17 @@ def _check_realtime(db_url: str, trials: int) -> None:
     engine = make_engine(db_url)
     try:
         with engine.connect() as c:
-            rows = c.execute(select(Trial.metrics).where(Trial.status == "completed")).all()
+            rows = c.execute(
+                select(Trial.metrics, Trial.phase).where(Trial.status == "completed")
+            ).all()
     finally:
         engine.dispose()
     assert len(rows) == trials
     timed = 0
-    for (m,) in rows:
+    for m, phase in rows:
         rt = m["realtime"]
         assert 0.0 < rt["realtime_factor"] <= 1.2 and rt["wall_s"] > 0.0
-        if m.get("trial_time_s"):  # familiarization ends on "ready", without the measure
+        if phase != "familiarization":  # it ends on "ready" (its trial_time_s: at the flag)
             assert abs(rt["sim_s"] - m["trial_time_s"]) < 0.05
             timed += 1
     assert timed >= trials - 2  # all but the two familiarizations

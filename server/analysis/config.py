@@ -17,6 +17,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from sim.metrics import MEASURES
+
 
 class ConfigError(ValueError):
     """A configuration file that cannot be read or does not validate; the message names the
@@ -51,6 +53,27 @@ class MeasureSpec(BaseModel):
     @classmethod
     def _conditions_unique(cls, value: list[str] | None) -> list[str] | None:
         return None if value is None else _unique(value, "condition")
+
+
+PAPER_MEASURES = (
+    "intimate_intrusions",
+    "personal_intrusions",
+    "path_length_m",
+    "trial_time_s",
+    "mean_disagreement",
+)
+"""The objective measures of the paper's Table I, in its order."""
+OBJECTIVE_SPECS: dict[str, MeasureSpec] = {
+    key: MeasureSpec(
+        label=MEASURES[key].label,
+        unit=None if MEASURES[key].unit in ("count", "1") else MEASURES[key].unit,
+        negative=bool(MEASURES[key].lower_is_better),
+    )
+    for key in (*PAPER_MEASURES, *(k for k in MEASURES if k not in PAPER_MEASURES))
+}
+"""Labels, units and scale direction of sim.metrics' per-trial measures (`MEASURES`), in
+Table I order (the paper's first); other numeric metrics keep their key as label and follow
+in stored order."""
 
 
 class AnalysisConfig(BaseModel):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from server.analysis.tables import ordinal
+from server.analysis.tables import format_p, ordinal
 
 
 def _save(fig: Any, out_base: Path) -> list[Path]:
@@ -118,6 +118,59 @@ def calibration_figure(runs: list[dict[str, Any]], condition: str, out_base: Pat
         fig.suptitle(
             f"{condition}: mean +- SD over participants (grey: paper mean +- 0.5 SD); dots: "
             "simulated participants",
+            fontsize=9,
+        )
+        fig.tight_layout()
+        return _save(fig, out_base)
+
+
+def simulated_study_figure(evaluation: dict[str, Any], out_base: Path) -> list[Path]:
+    """Write `out_base`.png and .svg: per Table I measure, each condition's simulated mean +-
+    SD over participants (blue) beside the paper's (black), from one `socnav evaluate` run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    measures = [*CALIBRATION_MEASURES, ("mean_disagreement", "mean disagreement")]
+    conditions = list(evaluation["conditions"])
+    with plt.rc_context({"svg.hashsalt": "socnav-simulated-study", "font.size": 9}):
+        fig, axes = plt.subplots(1, len(measures), figsize=(14, 3.4), dpi=150)
+        for ax, (key, title) in zip(axes, measures, strict=True):
+            for i, c in enumerate(conditions):
+                m = evaluation["conditions"][c].get(key)
+                if m is None:
+                    continue
+                if "paper_mean" in m:
+                    ax.errorbar(
+                        [i - 0.15],
+                        [m["paper_mean"]],
+                        yerr=[m["paper_sd"]],
+                        fmt="s",
+                        color="black",
+                        capsize=3,
+                    )
+                if m.get("mean") is not None:
+                    ax.errorbar(
+                        [i + 0.15],
+                        [m["mean"]],
+                        yerr=[m["sd"] or 0.0],
+                        fmt="o",
+                        color="tab:blue",
+                        capsize=3,
+                    )
+            tests = evaluation["measures"].get(key, {})
+            p_sim = (tests.get("friedman") or {}).get("p")
+            p_paper = (tests.get("paper_friedman") or {}).get("p")
+            ax.set_title(
+                f"{title}\nFriedman: sim {format_p(p_sim)}, paper {format_p(p_paper)}", fontsize=8
+            )
+            ax.set_xticks(range(len(conditions)), conditions, rotation=30)
+            ax.set_xlim(-0.6, len(conditions) - 0.4)
+        fig.suptitle(
+            f"Simulated study ({evaluation['participants']} participants, seed "
+            f"{evaluation['seed']}, assistant {evaluation.get('assistant', 'default')}; blue) "
+            "beside the paper (black): mean +- SD over participants",
             fontsize=9,
         )
         fig.tight_layout()

@@ -28,7 +28,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.analysis.borda import RankEntry
-from server.analysis.config import AnalysisConfig, MeasureSpec
+from server.analysis.config import OBJECTIVE_SPECS, AnalysisConfig, MeasureSpec
 from server.analysis.dataset import DatasetError, StudyData
 from server.analysis.measures import Observation
 from server.db.models import (
@@ -39,7 +39,6 @@ from server.db.models import (
     Study,
     Trial,
 )
-from sim.metrics import MEASURES
 
 EXCLUDED_STATUSES = ("withdrawn", "replaced")
 SLOW_TRIAL_FACTOR = 0.9
@@ -47,25 +46,6 @@ SLOW_TRIAL_FACTOR = 0.9
 ran in slow motion (when the study sets no `realtime_floor`)."""
 ASSISTED_ONLY = frozenset({"mean_disagreement"})
 """Objective measures of the assistant's output: analysed over the assisted conditions only."""
-PAPER_MEASURES = (
-    "intimate_intrusions",
-    "personal_intrusions",
-    "path_length_m",
-    "trial_time_s",
-    "mean_disagreement",
-)
-"""The objective measures of the paper's Table I, in its order."""
-OBJECTIVE_SPECS: dict[str, MeasureSpec] = {
-    key: MeasureSpec(
-        label=MEASURES[key].label,
-        unit=None if MEASURES[key].unit in ("count", "1") else MEASURES[key].unit,
-        negative=bool(MEASURES[key].lower_is_better),
-    )
-    for key in (*PAPER_MEASURES, *(k for k in MEASURES if k not in PAPER_MEASURES))
-}
-"""Labels, units and scale direction of sim.metrics' per-trial measures (`MEASURES`), in
-Table I order (the paper's first); other numeric metrics keep their key as label and follow
-in stored order."""
 
 
 @dataclass(frozen=True)

@@ -22,3 +22,10 @@ def paper_table1() -> dict[str, dict[str, tuple[float, float]]]:
 def paper_value(measure: str, condition: str) -> tuple[float, float] | None:
     """(mean, SD) of the paper's Table I, None where the paper has none."""
     return paper_table1().get(measure, {}).get(condition)
+
+
+def paper_friedman(measure: str) -> dict[str, float] | None:
+    """The paper's Friedman test of a measure ({"df", "statistic", "p"}), None if none."""
+    data = json.loads(PAPER_RESULTS.read_text())["measures"].get(measure, {})
+    test = data.get("friedman")
+    return None if test is None else {k: float(v) for k, v in test.items()}

@@ -21,6 +21,7 @@ Pure functions on numpy arrays; no I/O. Every choice that makes the numbers equa
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
 from typing import Literal
@@ -219,3 +220,74 @@ def pairwise_wilcoxon(
         )
         for (i, j), t, q in zip(pairs, tests, adjusted, strict=True)
     ]
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """Mean of paired differences with a percentile bootstrap CI over the pairs."""
+
+    mean: float
+    ci_low: float
+    ci_high: float
+    n: int
+
+
+def paired_bootstrap(
+    a: np.ndarray, b: np.ndarray, *, level: float = 0.95, resamples: int = 5000, seed: int = 0
+) -> PairedDifference:
+    """b - a over pairs (e.g. seeds): the mean difference and its percentile bootstrap CI
+    (pairs resampled with replacement; a fixed `seed`, so the same data give the same CI).
+    Pairs with a NaN on either side are dropped; fewer than 2 pairs give a NaN CI."""
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    d = d[~np.isnan(d)]
+    if d.size == 0:
+        return PairedDifference(math.nan, math.nan, math.nan, 0)
+    if d.size < 2:
+        return PairedDifference(float(d.mean()), math.nan, math.nan, 1)
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, d.size, (resamples, d.size))].mean(axis=1)
+    tail = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(means, [tail, 100.0 - tail])
+    return PairedDifference(float(d.mean()), float(lo), float(hi), int(d.size))
+
+
+def friedman_power(
+    matrix: np.ndarray,
+    sizes: Sequence[int],
+    *,
+    resamples: int = 1000,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> dict[int, float]:
+    """Bootstrap power of the Friedman test: for each study size n in `sizes`, the share of
+    `resamples` studies of n participants drawn with replacement from the complete rows of
+    `matrix` (participants x conditions) whose Friedman p is below `alpha`. A resample whose
+    statistic is undefined (all tied) counts as not significant.
+
+    The statistic is `friedman`'s: within-row ranks and tie terms do not change when rows are
+    resampled, so they are computed once and each study sums its rows' (vectorised)."""
+    data = complete_rows(matrix)
+    if data.shape[0] < 2 or data.shape[1] < 2:
+        raise ValueError("power needs at least 2 complete participants and 2 conditions")
+    k = data.shape[1]
+    ranks = np.vstack([sps.rankdata(row, method="average") for row in data])
+    ties = np.array(
+        [
+            float(np.sum(c.astype(float) ** 3 - c))
+            for c in (np.unique(r, return_counts=True)[1] for r in data)
+        ]
+    )
+    rng = np.random.default_rng(seed)
+    out: dict[int, float] = {}
+    for n in sizes:
+        if n < 2:
+            raise ValueError(f"sizes: a study needs at least 2 participants, got {n}")
+        idx = rng.integers(0, data.shape[0], size=(resamples, n))
+        rank_sums = ranks[idx].sum(axis=1)  # (R, k)
+        numerator = 12.0 * np.sum((rank_sums - n * (k + 1) / 2.0) ** 2, axis=1)
+        denominator = n * k * (k + 1) - ties[idx].sum(axis=1) / (k - 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            statistic = numerator / denominator
+        p = sps.chi2.sf(statistic, k - 1)
+        out[int(n)] = float(np.mean(p < alpha))  # NaN compares False
+    return out

@@ -20,7 +20,7 @@ import numpy as np
 
 from server.analysis import stats
 from server.analysis.borda import BordaResult, RankEntry, borda_all
-from server.analysis.config import AnalysisConfig
+from server.analysis.config import OBJECTIVE_SPECS, AnalysisConfig
 from server.analysis.measures import (
     MeasureError,
     MeasureMatrix,
@@ -75,7 +75,7 @@ def summarize_measure(
 ) -> dict[str, Any]:
     """The summary of one measure over its complete participants."""
     used, data = m.complete()
-    spec = config.measures.get(m.measure) if config else None
+    spec = (config.measures.get(m.measure) if config else None) or OBJECTIVE_SPECS.get(m.measure)
     n = len(used)
     mean = {
         c: finite_or_none(float(np.mean(data[:, j]))) if n else None
@@ -165,7 +165,7 @@ def summarize_participant_measures(
     out: dict[str, dict[str, Any]] = {}
     for measure in ordered_unique(o.measure for o in observations):
         values = [v for (_, _, m), v in means.items() if m == measure and not math.isnan(v)]
-        spec = config.measures.get(measure) if config else None
+        spec = (config.measures.get(measure) if config else None) or OBJECTIVE_SPECS.get(measure)
         out[measure] = {
             "label": spec.label if spec and spec.label else measure,
             "unit": spec.unit if spec else None,

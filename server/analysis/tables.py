@@ -307,3 +307,85 @@ def write_tables(summary: dict[str, Any], out_dir: Path) -> list[Path]:
         path.write_text(text, encoding="utf-8")
         paths.append(path)
     return paths
+
+
+# ---------------------------------------------------------------- simulated Table I
+
+
+def simulated_table1_csv(evaluation: dict[str, Any]) -> str:
+    """A `socnav evaluate` run's Table I beside the paper's: one row per measure, source
+    (simulated or paper) and statistic (M or SD), with each source's Friedman p."""
+    conditions = list(evaluation["conditions"])
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["measure", "source", "row", *conditions, "friedman_chi2", "df", "p"])
+    for name, tests in evaluation["measures"].items():
+        for source, friedman in (
+            ("simulated", tests["friedman"]),
+            ("paper", tests.get("paper_friedman")),
+        ):
+            for row, key in (("M", "mean"), ("SD", "sd")):
+                cells = []
+                for c in conditions:
+                    v = evaluation["conditions"][c].get(name)
+                    value = (
+                        None
+                        if v is None
+                        else v.get(key if source == "simulated" else f"paper_{key}")
+                    )
+                    cells.append("" if value is None else repr(value))
+                if source == "paper" and not any(cells):
+                    continue
+                tail = ["", "", ""]
+                if row == "M" and friedman is not None:
+                    tail = [repr(friedman["statistic"]), friedman["df"], repr(friedman["p"])]
+                writer.writerow([name, source, row, *cells, *tail])
+    return out.getvalue()
+
+
+def simulated_table1_html(evaluation: dict[str, Any]) -> str:
+    """The simulated Table I as HTML: per measure the simulated M (SD) over the paper's, and
+    each one's Friedman p (bold below 0.05)."""
+    e = html.escape
+    conditions = list(evaluation["conditions"])
+    head = "".join(f"<th>{e(c)}</th>" for c in conditions)
+    lines = [
+        '<table class="socnav-table socnav-table1 simulated">',
+        f"<caption>{evaluation['participants']} simulated participants (seed "
+        f"{evaluation['seed']}, assistant {e(evaluation.get('assistant', 'default'))}) beside "
+        "the paper's 15: mean (SD) over participants of their 3 trials' mean; Friedman test "
+        "across the conditions with values.</caption>",
+        f"<thead><tr><th>Measure</th><th></th>{head}<th>Friedman p</th></tr></thead>",
+        "<tbody>",
+    ]
+    for name, tests in evaluation["measures"].items():
+        for source, friedman in (
+            ("simulated", tests["friedman"]),
+            ("paper", tests.get("paper_friedman")),
+        ):
+            cells = []
+            for c in conditions:
+                v = evaluation["conditions"][c].get(name) or {}
+                mean = v.get("mean" if source == "simulated" else "paper_mean")
+                sd = v.get("sd" if source == "simulated" else "paper_sd")
+                cells.append(
+                    f"<td>{_num(mean, 2)} ({_num(sd, 2)})</td>"
+                    if mean is not None
+                    else f"<td>{DASH}</td>"
+                )
+            if source == "paper" and all(c == f"<td>{DASH}</td>" for c in cells):
+                continue
+            p = None if friedman is None else friedman["p"]
+            p_text = e(format_p(p))
+            p_cell = (
+                f"<td><strong>{p_text}</strong></td>"
+                if p is not None and p < SIGNIFICANT_P
+                else f"<td>{p_text}</td>"
+            )
+            label = e(name) if source == "simulated" else ""
+            lines.append(
+                f'<tr class="{source}"><th>{label}</th><td>{source}</td>'
+                f"{''.join(cells)}{p_cell}</tr>"
+            )
+    lines += ["</tbody>", "</table>"]
+    return "\n".join(lines) + "\n"

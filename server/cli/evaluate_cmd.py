@@ -1,6 +1,6 @@
 """`socnav evaluate`: simulated participants through the paper's testing trials, no server.
 
-socnav evaluate --participants 15 --seed S --conditions MC --json
+socnav evaluate --participants 15 --seed S [--conditions MC,H] [--assistant paper] --json
 """
 
 from __future__ import annotations
@@ -35,6 +35,24 @@ def _progress_bar() -> object:
     return show
 
 
+def write_evaluation(evaluation: dict, out_dir: Path) -> list[Path]:
+    """The run's simulated Table I (HTML, CSV), its JSON and its figure, in `out_dir`."""
+    from server.analysis.figures import simulated_study_figure
+    from server.analysis.tables import simulated_table1_csv, simulated_table1_html
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {
+        "evaluation.json": json.dumps(evaluation, indent=1) + "\n",
+        "table1.csv": simulated_table1_csv(evaluation),
+        "table1.html": simulated_table1_html(evaluation),
+    }
+    written = []
+    for name, text in files.items():
+        (out_dir / name).write_text(text)
+        written.append(out_dir / name)
+    return written + simulated_study_figure(evaluation, out_dir / "table1")
+
+
 @app.command()
 def evaluate(
     participants: int = typer.Option(
@@ -43,7 +61,26 @@ def evaluate(
     seed: int = typer.Option(
         0, "--seed", min=0, help="Seed of the participants' traits and plans."
     ),
-    conditions: str = typer.Option("MC", "--conditions", help="Comma-separated conditions (MC)."),
+    conditions: str = typer.Option(
+        "", "--conditions", help="Comma-separated conditions (default: all six of the paper)."
+    ),
+    assistant: str = typer.Option(
+        "default", "--assistant", help="The assistant's preset: default or paper."
+    ),
+    compliance: float | None = typer.Option(
+        None,
+        "--compliance",
+        min=0.0,
+        max=1.0,
+        help="Every participant's compliance with every cue (default: drawn per participant).",
+    ),
+    power: str = typer.Option(
+        "",
+        "--power",
+        help="Comma-separated study sizes (e.g. 10,15,30): the probability per measure that "
+        "the Friedman test reaches p < 0.05 with that many participants (bootstrap over this "
+        "run's simulated participants).",
+    ),
     jobs: int = typer.Option(
         2, "--jobs", min=1, max=64, help="Processes (trials run in parallel)."
     ),
@@ -51,19 +88,46 @@ def evaluate(
         300.0, "--time-limit", min=10.0, help="Seconds after which a trial counts as failed."
     ),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    out_dir: Path | None = typer.Option(
+        None,
+        "--out",
+        help="Also write the simulated Table I beside the paper's (table1.html, table1.csv), "
+        "the run (evaluation.json) and a figure (table1.png, .svg) here.",
+    ),
 ) -> None:
     """Simulated participants (traits drawn from sim/operators/population.json) drive the
     demo study's testing trials of the named conditions in process, no server; per condition
     and measure the mean and SD over participants with the paper's Table I beside them, and
     the standing reference (the robot held at its start for each trial's length)."""
-    from server.pilot.evaluate import run_evaluation
+    from server.pilot.evaluate import CONDITIONS, run_evaluation
 
-    names = tuple(c.strip() for c in conditions.split(",") if c.strip())
+    names = tuple(c.strip() for c in conditions.split(",") if c.strip()) or CONDITIONS
     try:
-        out = run_evaluation(participants, seed, names, jobs, time_limit_s, _progress_bar())
+        sizes = tuple(int(n) for n in power.split(",") if n.strip())
+    except ValueError as exc:
+        typer.echo(f"error: --power: not a list of whole numbers: {power!r}", err=True)
+        raise typer.Exit(2) from exc
+    if any(n < 2 for n in sizes):
+        typer.echo("error: --power: a study needs at least 2 participants", err=True)
+        raise typer.Exit(2)
+    try:
+        out = run_evaluation(
+            participants,
+            seed,
+            names,
+            assistant,
+            compliance,
+            sizes,
+            jobs,
+            time_limit_s,
+            _progress_bar(),
+        )
     except ValueError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc
+    if out_dir is not None:
+        for written in write_evaluation(out, out_dir):
+            typer.echo(f"wrote {written}", err=True)
     if json_out:
         print_json(out)
     else:

@@ -26,23 +26,45 @@ from typing import Any
 
 import numpy as np
 
-from server.analysis.paper import paper_value
+from assist.params import preset_params
+from server.analysis.measures import MeasureMatrix, measure_matrices
+from server.analysis.measures import Observation as AnalysisObservation
+from server.analysis.paper import paper_friedman, paper_value
+from server.analysis.stats import friedman_power, paired_bootstrap
+from server.analysis.summary import summarize_measure
 from server.render.camera.params import CameraParams
 from server.study.config import load_demo_config
 from server.study.protocol import TrialSlot, derive_seed, plan
+from server.trial.condition import DEFAULT_CONDITIONS
 from server.trial.episode import Episode
 from sim.layout import load_layout
-from sim.operators.driver import Driver, DriverTraits, load_population
-from sim.state import DT_S, Command
+from sim.operators.driver import DriverTraits, load_population
+from sim.operators.guided import GuidedDriver, Shown
+from sim.state import DT_S, Command, WorldState
 
 Progress = Callable[[int, int], None]
 """(trials done, trials in all)."""
 
-PAPER_MEASURES = ("trial_time_s", "path_length_m", "intimate_intrusions", "personal_intrusions")
-"""The measures reported with the paper's values beside them."""
-MORE_MEASURES = ("robot_initiated_intimate_per_min", "collisions")
-SUPPORTED_CONDITIONS = ("MC",)
-"""Conditions whose cues the simulated participants can perceive (MC has none)."""
+PAPER_MEASURES = (
+    "trial_time_s",
+    "path_length_m",
+    "intimate_intrusions",
+    "personal_intrusions",
+    "mean_disagreement",
+)
+"""The measures of the paper's Table I, reported with the paper's values beside them."""
+MORE_MEASURES = (
+    "robot_initiated_intimate_per_min",
+    "robot_initiated_intimate_per_10m",
+    "robot_initiated_personal_per_min",
+    "collisions",
+)
+PAIRED_MEASURES = ("robot_initiated_intimate_per_min", "trial_time_s")
+"""The measures compared with manual control pair by pair (`paired_against_mc`)."""
+POWER_RESAMPLES = 1000
+"""Bootstrap studies per size in `power_curves`."""
+CONDITIONS = tuple(DEFAULT_CONDITIONS)
+"""The paper's six conditions, in its order."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,31 +78,72 @@ class TrialJob:
     seed: int
     traits: DriverTraits
     time_limit_s: float
+    assistant: str = "default"
+    """The assistant's preset (assist.params.PRESETS)."""
 
 
-def participant_trials(
-    participant: int, seed: int, conditions: tuple[str, ...], population: str = "population"
-) -> tuple[DriverTraits, list[TrialSlot]]:
-    """A participant's traits and its testing trials of `conditions` (the demo study's plan
-    for its Williams row, in block order)."""
+def cohort(participants: int, seed: int, population: str = "population") -> list[DriverTraits]:
+    """The run's participants' traits, drawn together from the population (stratified:
+    `Population.draw_cohort`)."""
+    rng = np.random.default_rng(derive_seed(seed, "cohort"))
+    return load_population(population).draw_cohort(participants, rng)
+
+
+def participant_trials(participant: int, seed: int, conditions: tuple[str, ...]) -> list[TrialSlot]:
+    """A participant's testing trials of `conditions` (the demo study's plan for its Williams
+    row, in block order)."""
     config = load_demo_config()
     p_seed = derive_seed(seed, "participant", participant)
-    traits = load_population(population).draw(np.random.default_rng(p_seed))
     rows = len(config.conditions)
-    slots = [
+    return [
         s
         for s in plan(config, p_seed, participant % rows)
         if isinstance(s, TrialSlot) and s.phase == "testing" and s.condition in conditions
     ]
-    return traits, slots
 
 
 def run_trial(job: TrialJob) -> dict[str, Any]:
-    """One simulated trial; its per-trial metrics with the trial's identity."""
+    """One simulated trial; its per-trial metrics with the trial's identity. In an assisted
+    condition the assistant decides every tick and the participant takes its cues
+    (`GuidedDriver`); the robot executes the participant's command, as in the study."""
     hfov = math.radians(CameraParams().hfov_deg)
     layout = load_layout(job.layout)
-    driver = Driver(layout, job.traits, seed=job.seed, hfov_rad=hfov)
-    episode = Episode(layout, job.scenario, job.seed, assistant=False, operator=driver.command)
+    condition = DEFAULT_CONDITIONS[job.condition]
+    params = preset_params(job.assistant)
+    driver = GuidedDriver(
+        layout,
+        job.traits,
+        seed=job.seed,
+        hfov_rad=hfov,
+        haptic=condition.haptic,
+        cue=condition.visual_cue,
+        force_ratio=params.force_max_n / max(params.kp_n, 1e-9),
+    )
+    shown: list[Episode] = []
+
+    def operator(state: WorldState) -> Command:
+        decision = shown[0].decision if shown else None
+        if decision is not None:
+            driver.show(
+                Shown(
+                    t_s=shown[0].state.t_s,
+                    v_opt=decision.v_opt,
+                    u_op=decision.u_op,
+                    guidance_visible=decision.guidance_visible,
+                    steering_bars=decision.steering_bars,
+                )
+            )
+        return driver.command(state)
+
+    episode = Episode(
+        layout,
+        job.scenario,
+        job.seed,
+        params=params,
+        assistant=condition.assisted,
+        operator=operator,
+    )
+    shown.append(episode)
     episode.start()
     for _ in range(round(job.time_limit_s / DT_S)):
         if episode.step(episode.u_op).ended is not None:
@@ -123,6 +186,18 @@ def _stats(values: list[float]) -> dict[str, float | None]:
     }
 
 
+def _participant_means(
+    trials: list[dict[str, Any]], condition: str, measure: str
+) -> dict[int, float]:
+    """participant -> its mean over its trials of `condition` (trials without a value skipped)."""
+    per: dict[int, list[float]] = {}
+    for t in trials:
+        value = t["metrics"].get(measure)
+        if t["condition"] == condition and value is not None:
+            per.setdefault(t["participant"], []).append(float(value))
+    return {p: statistics.fmean(v) for p, v in sorted(per.items())}
+
+
 def summarise(trials: list[dict[str, Any]], conditions: tuple[str, ...]) -> dict[str, Any]:
     """Per condition: each measure's mean and SD over participants (of their trial means,
     listed in `per_participant`), the paper's values beside the paper's measures, and the
@@ -130,15 +205,11 @@ def summarise(trials: list[dict[str, Any]], conditions: tuple[str, ...]) -> dict
     out: dict[str, Any] = {}
     for cond in conditions:
         rows = [t for t in trials if t["condition"] == cond]
-        people = sorted({t["participant"] for t in rows})
         entry: dict[str, Any] = {}
         for measure in (*PAPER_MEASURES, *MORE_MEASURES):
-            per = []
-            for p in people:
-                vals = [t["metrics"][measure] for t in rows if t["participant"] == p]
-                vals = [v for v in vals if v is not None]
-                if vals:
-                    per.append(statistics.fmean(vals))
+            per = list(_participant_means(trials, cond, measure).values())
+            if not per and measure == "mean_disagreement":
+                continue  # manual control: no assistant, nothing to disagree with
             entry[measure] = {**_stats(per), "per_participant": per}
             paper = paper_value(measure, cond)
             if paper is not None:
@@ -149,27 +220,140 @@ def summarise(trials: list[dict[str, Any]], conditions: tuple[str, ...]) -> dict
     return out
 
 
+def _matrices(trials: list[dict[str, Any]], conditions: tuple[str, ...]) -> list[MeasureMatrix]:
+    """Per measure with values in 2 or more conditions: participants x conditions trial means."""
+    observations = [
+        AnalysisObservation(str(t["participant"]), t["condition"], measure, float(value))
+        for t in trials
+        for measure in (*PAPER_MEASURES, *MORE_MEASURES)
+        if (value := t["metrics"].get(measure)) is not None
+    ]
+    matrices = measure_matrices(observations, condition_order=list(conditions))
+    return [m for m in matrices if len(m.conditions) >= 2]
+
+
+def power_curves(
+    trials: list[dict[str, Any]],
+    conditions: tuple[str, ...],
+    sizes: tuple[int, ...],
+    seed: int,
+    resamples: int = POWER_RESAMPLES,
+) -> dict[str, Any]:
+    """Per measure, for each study size: the probability that the Friedman test across the
+    conditions reaches p < 0.05, estimated by drawing studies of that many participants with
+    replacement from this run's simulated participants (`stats.friedman_power`)."""
+    by_measure = {}
+    for matrix in _matrices(trials, conditions):
+        if len(matrix.complete()[0]) < 2:
+            continue
+        curve = friedman_power(
+            matrix.values,
+            sizes,
+            resamples=resamples,
+            seed=derive_seed(seed, "power", matrix.measure),
+        )
+        by_measure[matrix.measure] = {str(n): p for n, p in curve.items()}
+    return {
+        "alpha": 0.05,
+        "resamples": resamples,
+        "sizes": list(sizes),
+        "what": "share of bootstrap studies (participants drawn with replacement from this "
+        "run's) whose Friedman test across the conditions has p < 0.05",
+        "by_measure": by_measure,
+    }
+
+
+def tests_across_conditions(
+    trials: list[dict[str, Any]], conditions: tuple[str, ...]
+) -> dict[str, Any]:
+    """Per measure, over the conditions it has values in: the Friedman test and the
+    Bonferroni-adjusted pairwise Wilcoxon tests, as `socnav analyze` computes them (the
+    participants x conditions matrix of trial means), and the paper's Friedman test beside."""
+    out: dict[str, Any] = {}
+    for matrix in _matrices(trials, conditions):
+        summary = summarize_measure(matrix)
+        entry = {
+            "conditions": summary["conditions"],
+            "n": summary["n"],
+            "friedman": {
+                "statistic": summary["friedman"]["statistic"],
+                "p": summary["friedman"]["p"],
+                "df": summary["friedman"]["df"],
+                "kendall_w": summary["friedman"]["kendall_w"],
+            },
+            "posthoc": [
+                {k: r[k] for k in ("a", "b", "p", "p_bonferroni", "significance")}
+                for r in summary["posthoc"]
+            ],
+        }
+        paper = paper_friedman(matrix.measure)
+        if paper is not None:
+            entry["paper_friedman"] = paper
+        out[matrix.measure] = entry
+    return out
+
+
+def paired_against_manual(
+    trials: list[dict[str, Any]], conditions: tuple[str, ...], seed: int
+) -> dict[str, Any]:
+    """Per assisted condition, the paired difference from MC over participants (mean and 95 %
+    percentile-bootstrap CI of condition - MC) of the robot-initiated intimate entries per
+    minute and of the trial time."""
+    if "MC" not in conditions:
+        return {}
+    out: dict[str, Any] = {}
+    for cond in conditions:
+        if cond == "MC":
+            continue
+        entry = {}
+        for measure in PAIRED_MEASURES:
+            mc = _participant_means(trials, "MC", measure)
+            other = _participant_means(trials, cond, measure)
+            both = sorted(set(mc) & set(other))
+            if len(both) < 2:
+                continue
+            d = paired_bootstrap(
+                np.array([other[p] for p in both]),
+                np.array([mc[p] for p in both]),
+                seed=derive_seed(seed, "paired", cond, measure),
+            )
+            entry[measure] = {"mean": d.mean, "ci_low": d.ci_low, "ci_high": d.ci_high, "n": d.n}
+        out[cond] = entry
+    return out
+
+
 def run_evaluation(
     participants: int = 15,
     seed: int = 0,
-    conditions: tuple[str, ...] = SUPPORTED_CONDITIONS,
+    conditions: tuple[str, ...] = CONDITIONS,
+    assistant: str = "default",
+    compliance: float | None = None,
+    power_sizes: tuple[int, ...] = (),
     jobs: int | None = None,
     time_limit_s: float = 300.0,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
-    """The JSON object that `socnav evaluate` prints."""
-    unknown = [c for c in conditions if c not in SUPPORTED_CONDITIONS]
+    """The JSON object that `socnav evaluate` prints. `compliance` sets every participant's
+    compliance with every cue (a sensitivity run); None keeps the population's draws.
+    `power_sizes`: study sizes to estimate the Friedman test's power for (`power_curves`)."""
+    unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
         raise ValueError(
-            f"conditions: {', '.join(unknown)} cannot be evaluated yet: the simulated "
-            f"participants perceive no guidance cues (supported: {', '.join(SUPPORTED_CONDITIONS)})"
+            f"conditions: unknown condition(s) {', '.join(unknown)} "
+            f"(known: {', '.join(CONDITIONS)})"
         )
+    preset_params(assistant)  # an unknown preset fails here, naming the known ones
     work: list[TrialJob] = []
-    for k in range(participants):
-        traits, slots = participant_trials(k, seed, conditions)
+    if compliance is not None and not 0.0 <= compliance <= 1.0:
+        raise ValueError("compliance: must be in [0, 1]")
+    for k, traits in enumerate(cohort(participants, seed)):
+        if compliance is not None:
+            traits = traits.model_copy(
+                update={f"{cue}_compliance": compliance for cue in ("haptic", "path", "bars")}
+            )
         work += [
-            TrialJob(k, s.condition, s.layout, s.scenario, s.seed, traits, time_limit_s)
-            for s in slots
+            TrialJob(k, s.condition, s.layout, s.scenario, s.seed, traits, time_limit_s, assistant)
+            for s in participant_trials(k, seed, conditions)
         ]
     total = 2 * len(work)
     done = 0
@@ -195,7 +379,12 @@ def run_evaluation(
     return {
         "participants": participants,
         "seed": seed,
+        "assistant": assistant,
+        "compliance": compliance,
         "conditions": summarise(trials, conditions),
+        "measures": tests_across_conditions(trials, conditions),
+        "paired_against_mc": paired_against_manual(trials, conditions, seed),
+        **({"power": power_curves(trials, conditions, power_sizes, seed)} if power_sizes else {}),
         "standing_reference": {
             "intimate_intrusions_per_trial": statistics.fmean(standing) if standing else None,
             "trials": len(standing),

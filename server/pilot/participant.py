@@ -33,7 +33,8 @@ import httpx
 
 from server.pilot.responses import ResponseModel
 from server.render.camera.params import CameraParams
-from sim.operators.human import Cue, Observation, Operator, OperatorParams, hand_stiffness_npm
+from sim.operators.cues import FIRM_COMPLIANCE, Cue
+from sim.operators.human import Observation, Operator, OperatorParams, hand_stiffness_npm
 from sim.state import Command
 
 Progress = Callable[[dict[str, Any]], None]
@@ -67,6 +68,9 @@ class ParticipantOptions:
     watch_frames: bool = False
     trial_timeout_s: float = 600.0
     """Give up when one trial takes longer than this (wall)."""
+    trial_limit_sim_s: float = 600.0
+    """Give up when one trial's clock passes this (sim s, about ten normal trials): a simulated
+    person that has not reached the goal by then is stuck, and the error says where."""
 
 
 def condition_cues(condition: str | None) -> tuple[bool, Cue | None]:
@@ -77,12 +81,7 @@ def condition_cues(condition: str | None) -> tuple[bool, Cue | None]:
     cond = DEFAULT_CONDITIONS.get(condition or "")
     if cond is None:
         return False, None
-    cue: Cue | None = None
-    if "guidance_path" in cond.overlays:
-        cue = "path"
-    elif "steering_bars" in cond.overlays:
-        cue = "bars"
-    return cond.haptic, cue
+    return cond.haptic, cond.visual_cue
 
 
 class _PilotHand:
@@ -98,10 +97,6 @@ class _PilotHand:
 
     def grip(self, t_s: float) -> bool:
         return False  # trials are started from the page (`start`)
-
-
-FIRM_COMPLIANCE = 0.1
-"""The hand's compliance while the operator takes the lead (`Operator.overriding`)."""
 
 
 class _Bridge:
@@ -335,6 +330,10 @@ class SimParticipant:
         deadline = time.monotonic() + self.o.trial_timeout_s
         seen_t = -1.0
         said_ready = False
+        # "ready" once the study's minimum practice is met (its trial message says it), as a
+        # participant who read the page's "keep practising" would; asked again if refused.
+        ready_at_s = max(self.o.familiarization_sim_s, float(trial.get("min_drive_s") or 0.0))
+        goal_needed = bool(trial.get("goal_required"))
         last_news = time.monotonic()
         while True:
             if time.monotonic() > deadline:
@@ -344,7 +343,10 @@ class SimParticipant:
                 )
             msg = self._pop_event()
             if msg is not None:
-                if msg.get("type") == "trial" and msg.get("uid") == uid:
+                if msg.get("type") == "refused" and msg.get("action") == "ready":
+                    said_ready = False
+                    ready_at_s = float((self.telemetry or {}).get("trial_clock_s", 0.0)) + 1.0
+                elif msg.get("type") == "trial" and msg.get("uid") == uid:
                     if msg.get("status") == "finished":
                         self._finished(trial, msg, op)
                         return
@@ -369,7 +371,16 @@ class SimParticipant:
                 cmd = op.command(self._now_sim(), None if familiarization else cue)
                 await self._steer(op, cmd)
                 clock = float(tel.get("trial_clock_s", 0.0))
-                if familiarization and clock >= self.o.familiarization_sim_s and not said_ready:
+                if clock > self.o.trial_limit_sim_s:
+                    raise PilotError(
+                        f"trial {uid} ({condition}, {step.get('layout')}) not at the goal after "
+                        f"{clock:.0f} sim s: robot at ({tel['x_m']:.2f}, {tel['y_m']:.2f}) "
+                        f"heading {tel['theta_rad']:.2f} rad, {op.recoveries} recoveries, "
+                        f"{len(tel.get('in_view') or ())} people in view"
+                    )
+                if goal_needed and tel.get("goal_reached"):
+                    goal_needed = False
+                if familiarization and clock >= ready_at_s and not goal_needed and not said_ready:
                     await self._send({"type": "ready"})
                     said_ready = True
                 if drop_at is not None and clock >= drop_at:
@@ -489,7 +500,7 @@ class SimParticipant:
                         rate = (msg["t_s"] - old["t_s"]) / (now - self._tel_wall)
                         self._rate = 0.8 * self._rate + 0.2 * rate
                     self.telemetry, self._tel_wall = msg, now
-                elif kind in ("trial", "step"):
+                elif kind in ("trial", "step", "refused"):
                     self.events.put_nowait(msg)
                     self.recent.append(msg)
                 elif kind == "error":

@@ -75,11 +75,10 @@ def participant_options(opts: PilotOptions, base_url: str, tokens: list[str]) ->
     """Each participant's options: seeds, driving traits (from the population,
     sim/operators/population.json) and compliance drawn from the pilot's seed."""
     rng = random.Random(opts.seed)
-    population = load_population()
+    cohort = load_population().draw_cohort(len(tokens), np.random.default_rng(opts.seed))
     out = []
-    for i, token in enumerate(tokens):
+    for i, (token, traits) in enumerate(zip(tokens, cohort, strict=True)):
         c = opts.compliance if opts.compliance is not None else round(rng.uniform(0.3, 0.8), 3)
-        traits = population.draw(np.random.default_rng([opts.seed, i]))
         out.append(
             ParticipantOptions(
                 base_url=base_url,

@@ -2,6 +2,7 @@
 
     population = load_population()                      # trait distributions (data)
     traits = population.draw(np.random.default_rng(7))  # one participant
+    cohort = population.draw_cohort(15, np.random.default_rng(7))  # a study's participants
     driver = Driver(layout, traits, seed=7, hfov_rad=math.radians(70))
     command = driver.command(state)                     # every tick
 
@@ -33,6 +34,7 @@ import math
 from collections import deque
 from functools import cache
 from pathlib import Path
+from statistics import NormalDist
 from typing import Literal
 
 import numpy as np
@@ -87,6 +89,19 @@ class DriverTraits(_Strict):
     decision_period_s: float = Field(
         0.05, gt=0, le=0.5, description="how often it looks and decides (its hand moves on between)"
     )
+    haptic_compliance: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="how far its hand yields to the guidance force: the share of the way from "
+        "its own command to v_opt at which the handle settles (sim.operators.cues)",
+    )
+    path_compliance: float = Field(
+        0.5, ge=0, le=1, description="the weight of the red trajectory's suggestion in its intent"
+    )
+    bars_compliance: float = Field(
+        0.5, ge=0, le=1, description="the weight of the steering bars' suggested turn in its intent"
+    )
 
 
 class TraitDistribution(_Strict):
@@ -115,20 +130,29 @@ class TraitDistribution(_Strict):
             raise ValueError("components: the weights must not all be 0")
         return self
 
-    def draw(self, rng: np.random.Generator) -> float:
+    def quantile(self, u: float) -> float:
+        """The value at cumulative probability `u` in (0, 1), clipped to [low, high]. A
+        mixture gives its components successive shares of u by weight, so a uniform u yields
+        the mixture (whether or not the components overlap)."""
+        u = min(max(u, 1e-12), 1.0 - 1e-12)
         if self.dist == "mixture":
             w = np.array([c.weight for c in self.components], dtype=float)
-            k = int(rng.choice(len(w), p=w / w.sum()))
-            return float(min(self.high, max(self.low, self.components[k].draw(rng))))
-        if self.dist == "fixed":
+            edges = np.concatenate(([0.0], np.cumsum(w / w.sum())))
+            k = min(int(np.searchsorted(edges, u, side="right")) - 1, len(w) - 1)
+            x = self.components[k].quantile((u - edges[k]) / (edges[k + 1] - edges[k]))
+        elif self.dist == "fixed":
             x = self.mean
         elif self.dist == "uniform":
-            x = float(rng.uniform(self.low, self.high))
+            x = self.low + u * (self.high - self.low)
         elif self.dist == "lognormal":
-            x = self.median * math.exp(float(rng.normal(0.0, self.sigma_log)))
+            x = self.median * math.exp(self.sigma_log * NormalDist().inv_cdf(u))
         else:
-            x = float(rng.normal(self.mean, self.sd))
+            x = NormalDist(self.mean, self.sd).inv_cdf(u) if self.sd > 0 else self.mean
         return float(min(self.high, max(self.low, x)))
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One participant's value."""
+        return self.quantile(float(rng.random()))
 
 
 class Population(_Strict):
@@ -149,6 +173,21 @@ class Population(_Strict):
     def draw(self, rng: np.random.Generator) -> DriverTraits:
         """One participant's traits, in the file's order of traits."""
         return DriverTraits(**{name: d.draw(rng) for name, d in self.traits.items()})
+
+    def draw_cohort(self, n: int, rng: np.random.Generator) -> list[DriverTraits]:
+        """`n` participants drawn together, stratified (a Latin hypercube): for each trait
+        the cohort has one value in each of n equal-probability slices of its distribution,
+        shuffled between participants independently per trait. Each participant's traits
+        still follow the population; the cohort spans it as a recruited sample is meant to,
+        so a trait a few people have (a mixture's small component) is held by about its share
+        of a cohort instead of by anywhere from none to many (docs/calibration.md)."""
+        if n < 1:
+            raise ValueError("n: a cohort needs at least one participant")
+        columns = {
+            name: [d.quantile((k + float(rng.random())) / n) for k in rng.permutation(n)]
+            for name, d in self.traits.items()
+        }
+        return [DriverTraits(**{name: col[i] for name, col in columns.items()}) for i in range(n)]
 
 
 @cache

@@ -17,6 +17,12 @@ guidance force so that, at equilibrium, the handle sits at the same blend. When 
 no progress for `stuck_s` (the assistant holding it at a table's corner, say) it backs up and
 takes the lead for `override_s`.
 
+Stuck again at about the same spot while something holds the robot (people coming the other
+way through a gap between tables, who keep their distance from the robot and so cannot pass
+it, or an obstacle it presses against), it backs up for longer each time, and every third
+time it takes another way: its route through a point that keeps clear of the spot it could
+not get past (`Operator.recovery_level`).
+
 All times are simulation seconds (the telemetry's `t_s`), so the model behaves the same at
 any `--speed`.
 """
@@ -26,17 +32,40 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from sim.geometry import distance_field
 from sim.layout import Layout
+from sim.operators.cues import Cue, blend, visual_suggestion
 from sim.operators.driver import Driver, DriverTraits
-from sim.robot import FREIGHT, RobotLimits, clamp_command, command_to_axes
+from sim.paths import NoPathError, path_length_m, project_on_path, shortest_path
+from sim.robot import FREIGHT, RobotLimits, command_to_axes
 from sim.state import Command, RobotState, WorldState
 
-Cue = Literal["path", "bars"]
-"""The visual cue the condition draws: the red guidance trajectory or the steering bars."""
+BACKUP_MPS = 0.3
+"""Reverse speed when backing up out of a stuck spot."""
+BACKUP_S = (1.0, 2.0, 3.0)
+"""How long it backs up at the first, second and later recoveries at the same spot."""
+SAME_SPOT_M = 0.5
+"""Stuck again within this distance of where it was last stuck: the same spot."""
+PERSON_IN_THE_WAY_M = 1.0
+"""Someone within this (edge to edge) of the robot holds it."""
+PRESSING_S = 1.0
+"""Not moving for this long (telemetry) while driving forward: pressing against something."""
+DETOUR_LEVEL = 3
+"""Every this many recoveries in a row at the same spot it takes another way round it."""
+BLOCKED_AHEAD_M = 1.0
+"""The spot it could not get past: this far ahead along its path."""
+BLOCKED_RADIUS_M = 0.75
+"""A detour keeps its path at least this far from the blocked spots."""
+MAX_BLOCKED = 3
+"""Blocked spots it remembers in a trial (the oldest is forgotten first)."""
+DETOUR_RINGS_M = (1.5, 3.0, 4.5)
+"""Distances from the robot of the points a detour may lead through..."""
+DETOUR_DIRECTIONS = 12
+"""...in this many directions around it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,11 +170,17 @@ class Operator:
         self.goal = np.array([layout.goal.x_m, layout.goal.y_m])
         self._seen: deque[tuple[Observation, Command]] = deque(maxlen=64)
         self.recoveries = 0
+        self.recovery_level = 0
+        """Recoveries in a row at the same spot (`SAME_SPOT_M`): 1 for the first."""
+        self.detours = 0
+        """Times it took another way round a blocked spot."""
         self._best_m = math.inf
         self._best_t = 0.0
         self._backup_until = -math.inf
         self._override = (-math.inf, -math.inf)
         """The sim-time window [from, until) in which it takes the lead."""
+        self._stuck_xy: np.ndarray | None = None
+        self._blocked: deque[np.ndarray] = deque(maxlen=MAX_BLOCKED)
 
     @property
     def replans(self) -> int:
@@ -187,18 +222,108 @@ class Operator:
         if state is None:
             return Command()
         if now_s < self._backup_until:
-            return Command(-0.3, 0.0)
+            return Command(-BACKUP_MPS, 0.0)
         r = state.robot
-        dist = float(np.hypot(*(self.goal - (r.x_m, r.y_m))))
+        xy = np.array([r.x_m, r.y_m])
+        dist = float(np.hypot(*(self.goal - xy)))
         if dist < self._best_m - 0.3 or not math.isfinite(self._best_m):
             self._best_m, self._best_t = dist, now_s
         elif now_s - self._best_t > self.p.stuck_s:
-            self._backup_until = now_s + 1.0
-            self._override = (now_s, self._backup_until + self.p.override_s)
-            self._best_m, self._best_t = dist, now_s + 1.0
-            self.recoveries += 1
-            return Command(-0.3, 0.0)
+            return self._recover(now_s, state, dist)
         return self.driver.command(state)
+
+    def _recover(self, now_s: float, state: WorldState, dist_m: float) -> Command:
+        """Stuck: back up and take the lead afterwards. Held at the same spot again
+        (`_held`), it backs up for longer, and every `DETOUR_LEVEL` times takes another way."""
+        r = state.robot
+        xy = np.array([r.x_m, r.y_m])
+        again = self._stuck_xy is not None and np.hypot(*(xy - self._stuck_xy)) < SAME_SPOT_M
+        self.recovery_level = self.recovery_level + 1 if again and self._held(state) else 1
+        self._stuck_xy = xy
+        if self.recovery_level % DETOUR_LEVEL == 0:
+            self._detour(xy)
+        backup_s = BACKUP_S[min(self.recovery_level, len(BACKUP_S)) - 1]
+        self._backup_until = now_s + backup_s
+        self._override = (now_s, self._backup_until + self.p.override_s)
+        self._best_m, self._best_t = dist_m, self._backup_until
+        self.recoveries += 1
+        return Command(-BACKUP_MPS, 0.0)
+
+    def _held(self, state: WorldState) -> bool:
+        """Whether it can tell that something holds the robot: someone close in front (as
+        it believes them now), or the robot not moving for `PRESSING_S` of telemetry while
+        it reports a forward speed (pressing against something). A robot that merely moves
+        slowly (its commands reaching it late) is not held."""
+        r = state.robot
+        if state.n_pedestrians:
+            gap_m = np.hypot(*(state.ped_pos_m - (r.x_m, r.y_m)).T) - state.ped_radius_m
+            if float(gap_m.min()) - r.radius_m < PERSON_IN_THE_WAY_M:
+                return True
+        latest = self.latest
+        if latest is None:
+            return False
+        window = [o for o, _ in self._seen if o.t_s >= latest.t_s - PRESSING_S]
+        if window[0].t_s > latest.t_s - 0.5 * PRESSING_S:
+            return False  # too little telemetry to tell
+        moved_m = math.hypot(latest.x_m - window[0].x_m, latest.y_m - window[0].y_m)
+        return moved_m < 0.05 and all(o.v_mps > 0.1 for o in window)
+
+    def _detour(self, xy: np.ndarray) -> None:
+        """Route the driver round the spot ahead that it could not get past: through the
+        point near the robot that gives the shortest way to the goal keeping
+        `BLOCKED_RADIUS_M` from the blocked spots. No detour when the goal itself is at the
+        spot, or no way avoids them all: it tries again there instead."""
+        route = self.driver.route
+        if route.follower is None:
+            return
+        spot = route.follower.point_ahead(BLOCKED_AHEAD_M)
+        if np.hypot(*(spot - self.goal)) < BLOCKED_RADIUS_M + self.layout.goal_radius_m:
+            return
+        self._blocked.append(spot)
+        via = self._detour_point(xy, list(self._blocked))
+        if via is not None:
+            route.via_xy = [via]
+            route.plan(xy)
+            self.detours += 1
+
+    def _detour_point(self, xy: np.ndarray, blocked: list[np.ndarray]) -> np.ndarray | None:
+        """The point (`DETOUR_RINGS_M` x `DETOUR_DIRECTIONS` around `xy`, in free space) of
+        the shortest way xy -> point -> goal that keeps clear of `blocked`; None if none."""
+        keep = [b for b in blocked if np.hypot(*(b - xy)) >= BLOCKED_RADIUS_M]
+        angles = np.linspace(0.0, 2.0 * math.pi, DETOUR_DIRECTIONS, endpoint=False)
+        ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        points = np.vstack([xy + radius * ring for radius in DETOUR_RINGS_M])
+        clearance_m = self.driver.route.clearance_m
+        size = np.array(self.layout.size_m, dtype=float)
+        inside = np.all((points > clearance_m) & (points < size - clearance_m), axis=1)
+        free = distance_field(self.layout).distance_m(points) >= 0.5 * clearance_m
+        best, best_m = None, math.inf
+        for point in points[inside & free]:
+            onward = self._leg(point, self.goal)
+            if onward is None or not self._keeps_clear(onward, keep):
+                continue
+            there = self._leg(xy, point)
+            if there is None or not self._keeps_clear(there, keep):
+                continue
+            length_m = path_length_m(there) + path_length_m(onward)
+            if length_m < best_m:
+                best, best_m = point, length_m
+        return best
+
+    def _leg(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """The driver's path from a to b (at half its clearance if need be); None if none."""
+        clearance_m = self.driver.route.clearance_m
+        for c in (clearance_m, 0.5 * clearance_m):
+            try:
+                return shortest_path(self.layout, a, b, c)
+            except NoPathError:
+                continue
+        return None
+
+    @staticmethod
+    def _keeps_clear(path: np.ndarray, blocked: list[np.ndarray]) -> bool:
+        """Whether `path` keeps `BLOCKED_RADIUS_M` from every spot in `blocked`."""
+        return all(project_on_path(path, b)[1] >= BLOCKED_RADIUS_M for b in blocked)
 
     def suggestion(self, now_s: float, cue: Cue | None) -> Command | None:
         """The command the visual cue suggests, as seen `reaction_s` ago (None: no cue shown)."""
@@ -212,22 +337,10 @@ class Operator:
         if seen is None:
             return None
         obs, u = seen
-        lim = self.limits
-        if cue == "path" and not obs.guidance_visible:
-            return None
-        if cue == "bars" and max(obs.steering_bars) <= 0.02:
-            return None
-        if cue == "path" and obs.v_opt is not None:
-            return self._clamp(*obs.v_opt)  # the red trajectory is the rollout of v_opt
-        d_w = (obs.steering_bars[0] - obs.steering_bars[1]) * lim.omega_max_radps
-        w = u.omega_radps + d_w
-        v = u.v_mps
-        if cue == "path":
-            # Telemetry without v_opt: the turn from the bars, |dv| from the disagreement,
-            # assumed slower (a shorter red path).
-            dv = math.sqrt(max(0.0, obs.disagreement**2 - (d_w / lim.omega_max_radps) ** 2))
-            v = u.v_mps - dv * lim.v_forward_max_mps
-        return self._clamp(v, w)
+        v_opt = None if obs.v_opt is None else Command(*obs.v_opt)
+        return visual_suggestion(
+            cue, u, v_opt, obs.guidance_visible, obs.steering_bars, obs.disagreement, self.limits
+        )
 
     def overriding(self, now_s: float) -> bool:
         """Whether it is taking the lead after being stuck (see `OperatorParams.override_s`)."""
@@ -239,14 +352,8 @@ class Operator:
         sug = None if self.overriding(now_s) else self.suggestion(now_s, cue)
         if sug is None:
             return own
-        c = self.p.compliance
-        return self._clamp(
-            (1 - c) * own.v_mps + c * sug.v_mps, (1 - c) * own.omega_radps + c * sug.omega_radps
-        )
+        return blend(own, sug, self.p.compliance, self.limits)
 
     def axes(self, cmd: Command) -> tuple[float, float]:
         """The command as normalised stick axes (x forward, y left), as the page sends them."""
         return command_to_axes(cmd, self.limits)
-
-    def _clamp(self, v: float, w: float) -> Command:
-        return clamp_command(Command(float(v), float(w)), self.limits)
