@@ -23,7 +23,8 @@ changes after it first homed, up to the unplug); then the cable is pulled (the F
 power, so its firmware and calibration) and pushed back: `reopen_after_unplug_s` (replug to
 the device open again), `rehomed_after_unplug_s` (to homed again: the emulated user sweeps
 the handle while the LED is red), `recovery_max_motor` (the largest motor value the Falcon
-received from the unplug until it was homed again: 0 is zero force throughout) and
+received from the replug until it was homed again: 0 is zero force throughout; nothing
+reaches it while unplugged) and
 `loop_hz_during_recovery` (the loop keeps running while the device is reopened).
 
 Servers (`against`): `socnav` runs `socnav serve` (server.pilot.clients.ServerProcess) on its
@@ -268,7 +269,6 @@ async def _unplug_and_replug(runner: BridgeRunner, bench_dev: _BenchDevice, resu
     first_ok = next(i for i, (_, st) in enumerate(changes) if st == "ok")
     result["homing_flaps"] = len(changes) - first_ok - 1
     reopens0 = loop.reopens
-    t_unplug = time.monotonic()
     emu.unplug()  # the Falcon loses power with the cable: firmware and calibration are gone
     if not await _until(lambda: loop.output.handle.status == "fault", 5.0, 0.001):
         raise RuntimeError("the unplug was not noticed within 5 s")
@@ -283,7 +283,10 @@ async def _unplug_and_replug(runner: BridgeRunner, bench_dev: _BenchDevice, resu
     t_open = next(t for t, st in after if st != "fault")
     t_ok = next(t for t, st in after if st == "ok")
     log = emu.obs.motor_log.copy()  # copy: atomic
-    motors = [max(map(abs, m)) for t, m, _ in log if t_unplug <= t < t_ok]
+    # Nothing reaches an unplugged Falcon, so the recovery's frames are those from the replug
+    # on (a frame written just before the unplug can still arrive after it: line time).
+    t_back = emu.replugged_at if emu.replugged_at is not None else t_replug
+    motors = [max(map(abs, m)) for t, m, _ in log if t_back <= t < t_ok]
     result.update(
         reopen_after_unplug_s=round(t_open - t_replug, 3),
         rehomed_after_unplug_s=round(t_ok - t_replug, 3),
@@ -397,8 +400,9 @@ def _bench_socnav(duration_s: float, result: dict, bench_dev: _BenchDevice) -> N
                 runner.stop()
 
         async def scenario() -> None:
+            study = ex.hall_study_id()
             for n in range(1, 9):
-                token = ex.enrol()
+                token = ex.enrol(study)
                 trial = await asyncio.to_thread(walk_to_first_hall_trial, srv.base_url, token)
                 if trial.get("condition") not in (None, "H", "HV-T", "HV-B"):
                     continue  # a condition without force

@@ -835,6 +835,9 @@ class LiveRuntime:
             case Telemetry(message=tel):
                 sess.last_telemetry = tel
                 if sess.browser is not None:
+                    if "in_view" in tel and not sess.perceiver:
+                        # made before the shard heard that this page does not want it
+                        tel = {k: v for k, v in tel.items() if k != "in_view"}
                     sess.browser.json(tel, latest="telemetry")
                 if sess.monitors:
                     mon_msg = {**tel, **self.connection_state(sess)}
