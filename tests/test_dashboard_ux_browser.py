@@ -230,6 +230,35 @@ def test_participant_table_fits_and_a_finished_participant_is_done(served, brows
     assert not page.errors, page.errors
 
 
+def test_the_study_page_plots_power_per_measure(served, browser):
+    from playwright.sync_api import expect
+
+    srv, sid, _ = served
+    page = logged_in(browser, srv)
+    api = page.request.get(f"{srv.base_url}/api/admin/studies/{sid}/results/power").json()
+    page.goto(f"{srv.base_url}/admin/#/study/{sid}")
+    power = page.locator("#power")
+    expect(power).not_to_have_attribute("aria-busy", "true")
+    curves = power.locator("svg g.curve")
+    expect(curves).to_have_count(len(api["measures"]))
+    assert len(api["measures"]) >= 4
+    for m in api["measures"]:
+        item = power.locator(f"li[data-measure={m['measure']}]")
+        reached = next((n for n, p in zip(api["sizes"], m["power"], strict=True) if p >= 0.8), None)
+        expect(item).to_contain_text(
+            f"0.8 from n = {reached}" if reached else f"below 0.8 up to n = {api['sizes'][-1]}"
+        )
+        expect(item).to_contain_text(f"from {m['participants']} participants")
+    assert curves.filter(has=page.locator("polyline")).count() == len(api["measures"])
+    # fewer participants than one Williams design: the page says the curves are optimistic
+    assert api["design_participants"] > N_PARTICIPANTS
+    expect(page.locator("#power-warning")).to_contain_text("optimistic")
+    page.locator("#power").scroll_into_view_if_needed()
+    shoot(page, "study-power")
+    page.close()
+    assert not page.errors, page.errors
+
+
 def test_counterbalancing_rows_and_closing_unbalanced_asks(served, browser):
     from playwright.sync_api import expect
 

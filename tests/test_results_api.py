@@ -254,3 +254,31 @@ def test_table_files_and_exact_option(exp, shared):
     assert [x["method"] for x in a] != [x["method"] for x in b]
     assert exp.get(f"{base}?exact=true").json()["summary"]["options"]["exact"] is True
     assert exp.get(f"{base}/files/secrets.txt").status_code == 404
+
+
+def test_power_per_measure_and_study_size(exp, shared, sessions):
+    sid = shared[0]
+    r = exp.get(f"/api/admin/studies/{sid}/results/power")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    # by default one to six complete Williams designs of the six conditions
+    assert body["sizes"] == [6, 12, 18, 24, 30, 36] and body["design_participants"] == 6
+    assert body["alpha"] == 0.05 and body["resamples"] == 1000
+    curves = {m["measure"]: m for m in body["measures"]}
+    assert list(curves)[:4] == ["intimate_intrusions", "personal_intrusions", "path_length_m",
+                                "trial_time_s"]  # fmt: skip
+    path = curves["path_length_m"]
+    assert path["participants"] == 3 and len(path["power"]) == 6
+    assert path["lower_is_better"] is True
+    assert path["power"][0] > 0.9  # the test data's condition effect orders every participant
+    assert all(0.0 <= p <= 1.0 for m in body["measures"] for p in m["power"])
+    # the same request gives the same curves (a fixed seed per measure)
+    assert exp.get(f"/api/admin/studies/{sid}/results/power").json() == body
+    two = exp.get(f"/api/admin/studies/{sid}/results/power?sizes=8,4").json()
+    assert two["sizes"] == [4, 8] and len(two["measures"][0]["power"]) == 2
+    for bad in ("1", "a,b", "4,1001", ",".join(["5"] * 13)):
+        r = exp.get(f"/api/admin/studies/{sid}/results/power?sizes={bad}")
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "sizes"], bad
+    empty = make_study(sessions)
+    assert exp.get(f"/api/admin/studies/{empty}/results/power").json()["measures"] == []
+    assert exp.get("/api/admin/studies/999999/results/power").status_code == 404

@@ -1,5 +1,6 @@
-"""The data behind the results page's plots: box plots of each objective measure per condition
-and the recorded paths of every analysed trial per condition (the dashboard draws both as SVG).
+"""The data behind the dashboard's plots: box plots of each objective measure per condition,
+the recorded paths of every analysed trial per condition, and each measure's power curve from
+the study's participants so far (`server.analysis.power`); the dashboard draws them as SVG.
 
 Box statistics are computed here, once, so the dashboard only draws: quartiles by linear
 interpolation (R's `quantile` type 7, numpy's default, as matplotlib's `boxplot`), whiskers at
@@ -26,7 +27,8 @@ from server.analysis.from_db import (
     study_versions,
     testing_trials,
 )
-from server.analysis.measures import measure_matrices, ordered_unique
+from server.analysis.measures import MeasureMatrix, measure_matrices, ordered_unique
+from server.analysis.power import power_by_measure
 from server.analysis.summary import split_participant_level
 from server.db.models import Sample
 from sim.metrics import MEASURES
@@ -56,16 +58,21 @@ def box_stats(values: Sequence[float]) -> dict[str, Any]:
     }
 
 
-def objective_boxplots(data: StudyData) -> list[dict[str, Any]]:
-    """Per objective measure (Table I order): label, unit, whether lower is better, and per
-    condition the per-participant values and their box statistics."""
+def _objective_matrices(data: StudyData) -> dict[str, MeasureMatrix]:
+    """The participants x conditions matrix of each objective measure (what Table I tests)."""
     observations, _ = split_participant_level(data.observations)
     objective = [o for o in observations if o.measure in MEASURES]
     if not objective:
-        return []
+        return {}
     order = data.config.conditions if data.config else None
     conditions = ordered_unique([o.condition for o in objective], order)
-    matrices = {m.measure: m for m in measure_matrices(objective, data.config, conditions)}
+    return {m.measure: m for m in measure_matrices(objective, data.config, conditions)}
+
+
+def objective_boxplots(data: StudyData) -> list[dict[str, Any]]:
+    """Per objective measure (Table I order): label, unit, whether lower is better, and per
+    condition the per-participant values and their box statistics."""
+    matrices = _objective_matrices(data)
     out = []
     for key in (k for k in OBJECTIVE_SPECS if k in matrices):
         m = matrices[key]
@@ -84,6 +91,27 @@ def objective_boxplots(data: StudyData) -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+def power_curves(data: StudyData, sizes: Sequence[int], seed: int = 0) -> list[dict[str, Any]]:
+    """Per objective measure with 2 or more complete participants (Table I order): label,
+    unit, whether lower is better, the complete participants drawn from, and the Friedman
+    test's power at each study size in `sizes` (`server.analysis.power`)."""
+    matrices = _objective_matrices(data)
+    curves = power_by_measure(list(matrices.values()), sizes, seed=seed)
+    return [
+        {
+            "measure": key,
+            "label": OBJECTIVE_SPECS[key].label,
+            "unit": OBJECTIVE_SPECS[key].unit,
+            "lower_is_better": OBJECTIVE_SPECS[key].negative,
+            "participants": len(matrices[key].complete()[0]),
+            "conditions": matrices[key].conditions,
+            "power": [curves[key][int(n)] for n in sizes],
+        }
+        for key in OBJECTIVE_SPECS
+        if key in curves
+    ]
 
 
 def condition_paths(

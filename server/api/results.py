@@ -30,6 +30,7 @@ from server.api.schemas import (
     DrilldownNoteOut,
     DrilldownOut,
     NoResultsOut,
+    PowerOut,
     ReplayOut,
     ReplaySamplesOut,
     ResultsOut,
@@ -161,6 +162,68 @@ def condition_paths(
 
     s = _study(db, study_id)
     return ConditionPathsOut(study=s.name, **paths(db, s.name, stride, include_slow))
+
+
+MAX_POWER_SIZES = 12
+"""The most study sizes one power request may ask for."""
+
+
+def _power_sizes(text: str | None, design_rows: int) -> list[int]:
+    """`sizes` of a power request: comma-separated study sizes (2-1000), or by default one to
+    six complete Williams designs of the study's conditions."""
+    if text is None:
+        return [design_rows * k for k in range(1, 7)]
+    try:
+        sizes = [int(part) for part in text.split(",")]
+    except ValueError:
+        sizes = []
+    if not sizes or len(sizes) > MAX_POWER_SIZES or any(not 2 <= n <= 1000 for n in sizes):
+        raise field_error(
+            422,
+            ["query", "sizes"],
+            f"sizes: 1 to {MAX_POWER_SIZES} comma-separated study sizes from 2 to 1000",
+            "value_error",
+        )
+    return sorted(set(sizes))
+
+
+@router.get(
+    "/studies/{study_id}/results/power", dependencies=authed, responses=READ | errors(404, 422)
+)
+def power(
+    study_id: RowId,
+    db: DbSession,
+    sizes: Annotated[
+        str | None,
+        Query(max_length=100, description="study sizes, e.g. 6,12,18 (default: 1-6 designs)"),
+    ] = None,
+    include_slow: IncludeSlow = False,
+) -> PowerOut:
+    """Per objective measure, the probability that the Friedman test across the conditions
+    reaches p < 0.05 in a study of each size, from bootstrap studies drawn from this study's
+    complete participants so far (a pilot's simulated ones, or the first real ones)."""
+    from server.analysis.dataset import DatasetError
+    from server.analysis.from_db import study_data
+    from server.analysis.plots import power_curves
+    from server.analysis.power import POWER_ALPHA, POWER_RESAMPLES
+
+    s = _study(db, study_id)
+    design = friedman_min_n(s)
+    wanted = _power_sizes(sizes, design)
+    try:
+        data = study_data(db, s.name, include_slow)
+    except DatasetError:
+        curves = []
+    else:
+        curves = power_curves(data, wanted)
+    return PowerOut(
+        study=s.name,
+        sizes=wanted,
+        alpha=POWER_ALPHA,
+        resamples=POWER_RESAMPLES,
+        design_participants=design,
+        measures=curves,
+    )
 
 
 TABLE_FILES = {

@@ -446,6 +446,36 @@ class BoxPlotsOut(BaseModel):
     measures: list[BoxPlotOut]
 
 
+class PowerCurveOut(BaseModel):
+    """One objective measure's power curve."""
+
+    measure: str
+    label: str
+    unit: str | None
+    lower_is_better: bool
+    participants: int = Field(description="complete participants the studies are drawn from")
+    conditions: list[str]
+    power: list[float] = Field(
+        description="per study size: the share of bootstrap studies whose Friedman p < alpha"
+    )
+
+
+class PowerOut(BaseModel):
+    """The Friedman test's power per objective measure and study size, from the study's
+    participants so far (server.analysis.power)."""
+
+    study: str
+    sizes: list[int]
+    alpha: float
+    resamples: int
+    design_participants: int = Field(
+        description="one complete Williams design (fewer: the curves mostly show chance)"
+    )
+    measures: list[PowerCurveOut] = Field(
+        description="measures with 2 or more complete participants, Table I order"
+    )
+
+
 class PathOut(BaseModel):
     """The recorded path of one analysed trial."""
 

@@ -30,7 +30,8 @@ from assist.params import preset_params
 from server.analysis.measures import MeasureMatrix, measure_matrices
 from server.analysis.measures import Observation as AnalysisObservation
 from server.analysis.paper import paper_friedman, paper_value
-from server.analysis.stats import friedman_power, paired_bootstrap
+from server.analysis.power import POWER_ALPHA, POWER_RESAMPLES, power_by_measure
+from server.analysis.stats import paired_bootstrap
 from server.analysis.summary import summarize_measure
 from server.render.camera.params import CameraParams
 from server.study.config import load_demo_config
@@ -61,8 +62,6 @@ MORE_MEASURES = (
 )
 PAIRED_MEASURES = ("robot_initiated_intimate_per_min", "trial_time_s")
 """The measures compared with manual control pair by pair (`paired_against_mc`)."""
-POWER_RESAMPLES = 1000
-"""Bootstrap studies per size in `power_curves`."""
 CONDITIONS = tuple(DEFAULT_CONDITIONS)
 """The paper's six conditions, in its order."""
 
@@ -241,25 +240,17 @@ def power_curves(
 ) -> dict[str, Any]:
     """Per measure, for each study size: the probability that the Friedman test across the
     conditions reaches p < 0.05, estimated by drawing studies of that many participants with
-    replacement from this run's simulated participants (`stats.friedman_power`)."""
-    by_measure = {}
-    for matrix in _matrices(trials, conditions):
-        if len(matrix.complete()[0]) < 2:
-            continue
-        curve = friedman_power(
-            matrix.values,
-            sizes,
-            resamples=resamples,
-            seed=derive_seed(seed, "power", matrix.measure),
-        )
-        by_measure[matrix.measure] = {str(n): p for n, p in curve.items()}
+    replacement from this run's simulated participants (`server.analysis.power`)."""
+    curves = power_by_measure(_matrices(trials, conditions), sizes, seed=seed, resamples=resamples)
     return {
-        "alpha": 0.05,
+        "alpha": POWER_ALPHA,
         "resamples": resamples,
         "sizes": list(sizes),
         "what": "share of bootstrap studies (participants drawn with replacement from this "
         "run's) whose Friedman test across the conditions has p < 0.05",
-        "by_measure": by_measure,
+        "by_measure": {
+            measure: {str(n): p for n, p in curve.items()} for measure, curve in curves.items()
+        },
     }
 
 

@@ -10,7 +10,7 @@
 
 import { ApiError, api, h, num, setCsrf, when } from "./api.js";
 import { LiveMonitor, deviceText } from "./monitor.js";
-import { boxPlot, participantKey, pathsFigure } from "./plots.js";
+import { boxPlot, participantKey, pathsFigure, powerPlot } from "./plots.js";
 import { replayPlayer } from "./replay.js";
 
 const main = document.getElementById("main");
@@ -480,6 +480,7 @@ async function studyView(id) {
     ),
     closed ? h("p", { class: "hint", id: "closed-note" }, `Closed ${when(study.closed_at)}: no more enrolments.`) : null,
     counterbalanceSection(balance),
+    powerSection(id),
     table(
       `Participants (${people.length})`,
       ["Code", "Status", "Row", "Testing block order", "Progress", "Participant link", "Actions"],
@@ -492,6 +493,44 @@ async function studyView(id) {
       h("summary", {}, study.locked ? "Configuration (locked)" : "Configuration (editable)"),
       cfgForm,
     ),
+  );
+}
+
+/** How many participants the effects seen so far need: the Friedman test's power per measure
+ * and study size, from bootstrap studies of the study's complete participants (fetched after
+ * the page is drawn). */
+function powerSection(id) {
+  const body = h("div", { id: "power", "aria-busy": "true" }, h("p", { class: "loading", role: "status" }, "Estimating power…"));
+  (async () => {
+    try {
+      const p = await api("GET", `/api/admin/studies/${id}/results/power`);
+      const few = Math.min(...p.measures.map((m) => m.participants)) < p.design_participants;
+      body.replaceChildren(
+        ...(p.measures.length
+          ? [
+              few
+                ? h("p", { class: "flash warn", id: "power-warning", role: "note" }, `Fewer than ${p.design_participants} participants (one complete Williams design) so far: drawn from so few, chance differences look like effects, and the curves are optimistic.`)
+                : null,
+              powerPlot(p),
+            ]
+          : [h("p", { class: "empty" }, "No power curve yet: it needs two participants who completed every condition of a measure.")]),
+      );
+    } catch (ex) {
+      body.replaceChildren(h("p", { class: "error", role: "alert" }, `The power curves could not be loaded: ${errorText(ex)}`));
+    } finally {
+      body.removeAttribute("aria-busy");
+    }
+  })();
+  return h(
+    "section",
+    { "aria-labelledby": "power-h" },
+    h("h2", { id: "power-h" }, "How many participants: power"),
+    h(
+      "p",
+      { class: "hint" },
+      "For each study size, the share of simulated studies whose Friedman test across the conditions reaches p < 0.05, each study drawn with replacement from this study's participants who completed every condition so far. Before anyone takes part, run simulated participants into it: ./socnav pilot --study followed by its name. The curve says how many participants the differences seen so far need, not that they are real; with few participants it is rough.",
+    ),
+    body,
   );
 }
 

@@ -3,6 +3,8 @@
 //                             the box statistics come computed from server/analysis/plots.py)
 //   pathsFigure(layout, ...)  every analysed trial's path of one condition on the hall map
 //                             (GET .../results/paths), drawn with the replay's TopDown
+//   powerPlot(power)          each measure's Friedman power against the study size
+//                             (GET .../results/power: computed in server/analysis/power.py)
 // SVG and canvas in plain JavaScript: no server-side rendering on a busy study server, and
 // the numbers stay readable (each box has a text summary for screen readers).
 
@@ -137,5 +139,75 @@ export function participantKey(participants) {
       key.style.background = PATH_COLOURS[i % PATH_COLOURS.length]; // CSSOM: the CSP allows it
       return [key, ` ${code}  `];
     }),
+  );
+}
+
+/** The study size at which a power curve first reaches `target`, or null. */
+export function sizeFor(sizes, power, target = 0.8) {
+  const i = power.findIndex((p) => p >= target);
+  return i < 0 ? null : sizes[i];
+}
+
+/** Power curves: per measure, the share of bootstrap studies of each size whose Friedman test
+ * has p < alpha; the dashed line is 0.8, the usual target. One line per measure, with a key
+ * that says where each reaches 0.8. */
+export function powerPlot(p, target = 0.8) {
+  const W = 560;
+  const H = 260;
+  const pad = { l: 44, r: 14, t: 10, b: 34 };
+  const lo = Math.min(...p.sizes);
+  const hi = Math.max(...p.sizes);
+  const x = (n) => pad.l + (W - pad.l - pad.r) * (hi > lo ? (n - lo) / (hi - lo) : 0.5);
+  const y = (v) => pad.t + (H - pad.t - pad.b) * (1 - v);
+  const svg = s("svg", {
+    viewBox: `0 0 ${W} ${H}`,
+    class: "boxplot power",
+    role: "img",
+    "aria-label": `Power of the Friedman test against the number of participants, ${p.measures.length} measures`,
+  });
+  for (const t of [0, 0.2, 0.4, 0.6, 0.8, 1]) {
+    svg.append(
+      s("line", { x1: pad.l, x2: W - pad.r, y1: y(t), y2: y(t), class: t === target ? "target" : "grid" }),
+      s("text", { x: pad.l - 5, y: y(t) + 4, class: "tick", "text-anchor": "end" }, num(t, 1)),
+    );
+  }
+  for (const n of p.sizes) {
+    svg.append(s("text", { x: x(n), y: H - pad.b + 15, class: "tick", "text-anchor": "middle" }, n));
+  }
+  svg.append(
+    s("text", { x: pad.l + (W - pad.l - pad.r) / 2, y: H - 4, class: "label", "text-anchor": "middle" }, "participants"),
+    s("line", { x1: pad.l, x2: pad.l, y1: pad.t, y2: H - pad.b, class: "axis" }),
+  );
+  const key = [];
+  p.measures.forEach((m, i) => {
+    const colour = PATH_COLOURS[i % PATH_COLOURS.length];
+    const points = p.sizes.map((n, k) => `${x(n).toFixed(1)},${y(m.power[k]).toFixed(1)}`).join(" ");
+    const g = s("g", { class: "curve", "data-measure": m.measure });
+    g.append(
+      s("title", {}, `${m.label}: ${p.sizes.map((n, k) => `n ${n}: ${num(m.power[k], 2)}`).join(", ")}`),
+      s("polyline", { points, fill: "none", stroke: colour, "stroke-width": 2 }),
+      ...p.sizes.map((n, k) => s("circle", { cx: x(n), cy: y(m.power[k]), r: 2.6, fill: colour })),
+    );
+    svg.append(g);
+    const swatch = h("span", { class: "key line" });
+    swatch.style.background = colour; // CSSOM: the CSP allows it
+    const at = sizeFor(p.sizes, m.power, target);
+    key.push(
+      h(
+        "li",
+        { "data-measure": m.measure },
+        swatch,
+        ` ${m.label}: `,
+        at === null ? `below ${target} up to n = ${hi}` : `${target} from n = ${at}`,
+        h("span", { class: "dir" }, ` (from ${m.participants} participant${m.participants === 1 ? "" : "s"})`),
+      ),
+    );
+  });
+  return h(
+    "figure",
+    { class: "plot power-plot" },
+    h("figcaption", {}, `Power of the Friedman test (p < ${p.alpha}) by study size`),
+    svg,
+    h("ul", { class: "legend power-key" }, key),
   );
 }
