@@ -100,6 +100,30 @@ def test_compliance_blends_own_command_and_suggestion():
     assert half.omega_radps == pytest.approx((own.omega_radps + full.omega_radps) / 2)
 
 
+def test_without_one_compliance_each_cue_weighs_by_the_participants_own_trait():
+    from server.pilot.run import PilotOptions, participant_options
+
+    hall = load_layout("open")
+    traits = QUIET.model_copy(
+        update={"haptic_compliance": 0.7, "path_compliance": 0.2, "bars_compliance": 0.9}
+    )
+    own_p = OperatorParams(traits)
+    assert [own_p.compliance_for(c) for c in ("haptic", "path", "bars")] == [0.7, 0.2, 0.9]
+    assert OperatorParams(traits, compliance=0.5).compliance_for("path") == 0.5
+    cue_obs = dict(v_mps=0.8, guidance_visible=True, steering_bars=(0.5, 0.0), disagreement=0.5)
+    op = Operator(hall, own_p)
+    op.perceive(_obs(t_s=0.0, **cue_obs), Command(0.8, 0.0))
+    op.perceive(_obs(t_s=1.0, x_m=2.3, **cue_obs), Command(0.8, 0.0))
+    own = op.own_command(1.0).omega_radps
+    assert op.command(1.0, "bars").omega_radps == pytest.approx(own + 0.9 * (0.75 - own))
+    # a pilot's participants keep their drawn traits unless --compliance is given
+    opts = participant_options(PilotOptions(participants=2, seed=3), "http://x", ["a", "b"])
+    for o in opts:
+        assert o.operator.compliance is None
+        assert o.operator.compliance_for("path") == o.operator.traits.path_compliance
+    assert opts[0].operator.traits.haptic_compliance != opts[1].operator.traits.haptic_compliance
+
+
 def test_a_stuck_operator_backs_up_then_takes_the_lead_over_the_guidance():
     hall = load_layout("open")
     p = OperatorParams(QUIET.model_copy(update={"reaction_s": 0.0}), compliance=0.6)

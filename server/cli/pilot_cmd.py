@@ -49,7 +49,8 @@ def pilot(
         "--compliance",
         min=0.0,
         max=1.0,
-        help="How much every operator follows guidance (default: drawn in [0.3, 0.8]).",
+        help="How much every operator follows every cue (default: each participant's own "
+        "per-cue compliance, drawn from the population).",
     ),
     frames: bool = typer.Option(
         False, "--frames/--no-frames", help="Acknowledge every camera frame (full render load)."

@@ -421,7 +421,10 @@ class SimParticipant:
         """Connect the bridge for haptic trials and disconnect it for the others."""
         if on and self._bridge is None:
             self._bridge = _Bridge(
-                self.o.base_url, self.o.token, self.o.speed, self.o.operator.compliance
+                self.o.base_url,
+                self.o.token,
+                self.o.speed,
+                self.o.operator.compliance_for("haptic"),
             )
             self._bridge.start()
             for _ in range(100):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
-import random
 import shutil
 import time
 from collections.abc import Callable
@@ -38,7 +37,8 @@ class PilotOptions:
     seed: int = 0
     database_url: str | None = None
     compliance: float | None = None
-    """One compliance for everybody; None draws one per participant in [0.3, 0.8]."""
+    """One compliance with every cue for everybody (a sensitivity run); None: each
+    participant's own per-cue compliances (traits drawn from the population)."""
     watch_frames: bool = False
     break_probability: float = 0.1
     reconnect_probability: float = 0.1
@@ -73,19 +73,18 @@ def _participant_main(opts: ParticipantOptions, index: int, out: mp.Queue) -> No
 
 def participant_options(opts: PilotOptions, base_url: str, tokens: list[str]) -> list:
     """Each participant's options: seeds, driving traits (from the population,
-    sim/operators/population.json) and compliance drawn from the pilot's seed."""
-    rng = random.Random(opts.seed)
+    sim/operators/population.json, with their compliance with each cue) drawn from the
+    pilot's seed."""
     cohort = load_population().draw_cohort(len(tokens), np.random.default_rng(opts.seed))
     out = []
     for i, (token, traits) in enumerate(zip(tokens, cohort, strict=True)):
-        c = opts.compliance if opts.compliance is not None else round(rng.uniform(0.3, 0.8), 3)
         out.append(
             ParticipantOptions(
                 base_url=base_url,
                 token=token,
                 seed=opts.seed * 1000 + i,
                 speed=opts.speed,
-                operator=OperatorParams(traits=traits, compliance=c),
+                operator=OperatorParams(traits=traits, compliance=opts.compliance),
                 break_probability=opts.break_probability,
                 reconnect_probability=opts.reconnect_probability,
                 watch_frames=opts.watch_frames,

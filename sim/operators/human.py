@@ -9,10 +9,10 @@ reaches the model as the page's `telemetry` (`Observation`):
   participant from the population;
 - visual cues (the red trajectory while `guidance_visible`, or the steering bars), read at
   least the driver's `reaction_s` (sim time) old and turned into a suggested command, blended
-  in with weight `compliance`.
+  in with its compliance with that cue (`path_compliance` or `bars_compliance`).
 
 Haptic cues act physically: the command becomes the target of the simulated hand on the
-bridge's `sim` handle, and `hand_stiffness_npm(compliance, ...)` makes the hand yield to the
+bridge's `sim` handle, and `hand_stiffness_npm(haptic_compliance, ...)` makes the hand yield to the
 guidance force so that, at equilibrium, the handle sits at the same blend. When it has made
 no progress for `stuck_s` (the assistant holding it at a table's corner, say) it backs up and
 takes the lead for `override_s`.
@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -74,8 +74,9 @@ class OperatorParams:
 
     traits: DriverTraits = field(default_factory=DriverTraits)
     """How it drives (speed, route, reaction, comfort distance, noise): `Driver`."""
-    compliance: float = 0.6
-    """How much it follows the guidance: the weight of the assistant's suggestion, 0..1."""
+    compliance: float | None = None
+    """How much it follows every cue, 0..1 (a sensitivity run); None: its own traits'
+    `haptic_compliance`, `path_compliance` and `bars_compliance` (`compliance_for`)."""
     stuck_s: float = 6.0
     """No 0.3 m of progress towards the goal for this long: back up briefly, then replan."""
     override_s: float = 5.0
@@ -83,10 +84,20 @@ class OperatorParams:
     and holding the handle firmly: a person stuck with the assistant takes the lead."""
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.compliance <= 1.0:
+        if self.compliance is not None and not 0.0 <= self.compliance <= 1.0:
             raise ValueError("compliance: must be in [0, 1]")
         if self.stuck_s <= 0 or self.override_s < 0:
             raise ValueError("stuck_s: must be > 0 and override_s >= 0")
+
+    def compliance_for(self, cue: Cue | Literal["haptic"]) -> float:
+        """The weight of the assistant's suggestion by this cue (the force, the red
+        trajectory or the bars): `compliance` when set, else the traits' for that cue."""
+        if self.compliance is not None:
+            return self.compliance
+        t = self.traits
+        return {"haptic": t.haptic_compliance, "path": t.path_compliance}.get(
+            cue, t.bars_compliance
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -352,7 +363,8 @@ class Operator:
         sug = None if self.overriding(now_s) else self.suggestion(now_s, cue)
         if sug is None:
             return own
-        return blend(own, sug, self.p.compliance, self.limits)
+        assert cue is not None  # a suggestion comes from a cue
+        return blend(own, sug, self.p.compliance_for(cue), self.limits)
 
     def axes(self, cmd: Command) -> tuple[float, float]:
         """The command as normalised stick axes (x forward, y left), as the page sends them."""
