@@ -254,19 +254,35 @@ def _check_pilot(r: subprocess.CompletedProcess, participants: int, trials_each:
     return summary
 
 
+TESTING_STUDY = "pilot: the demo's practice and testing"
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # the CLI's own limit below; the suite's default is 300 s
-def test_pilot_demo_study_on_sqlite(tmp_path):
-    """The paper's protocol (1 + 12 + 18 trials) for one participant at speed 10 (two
+def test_pilot_demo_testing_phase_on_sqlite(tmp_path):
+    """The demo protocol's practice and whole testing phase (1 + 18 trials: its 12 learning
+    trials are left out to keep the suite short; `./socnav pilot --participants 1` runs them)
+    for one participant at speed 10, into a study of an existing SQLite database (two
     participants at once: the PostgreSQL pilot below)."""
+    from server.pilot.clients import ServerProcess
+    from server.study.config import load_demo_config
+
     db_url = f"sqlite:///{tmp_path / 'pilot.db'}"
+    config = load_demo_config().model_dump(mode="json")
+    config.update(learning_trials=0)
+    with ServerProcess(database_url=db_url, shards=1) as srv:
+        srv.experimenter().post("/api/admin/studies", {"name": TESTING_STUDY, "config": config})
+        password = srv.login[1]
     r = _cli(
-        ["pilot", "--participants", "1", "--speed", "10", "--database-url", db_url, "--json"],
-        {},
+        [
+            *("pilot", "--participants", "1", "--speed", "10", "--database-url", db_url),
+            *("--study", TESTING_STUDY, "--breaks", "0.2", "--reconnects", "0.2", "--json"),
+        ],
+        {"SOCNAV_ADMIN_PASSWORD": password},
         900,
     )
-    summary = _check_pilot(r, 1, 31)
-    assert summary["database_url"] == db_url
+    summary = _check_pilot(r, 1, 1 + 18)
+    assert summary["database_url"] == db_url and summary["study"] == TESTING_STUDY
     assert summary["reconnects"] >= 1 and summary["breaks"] >= 1  # both paths were exercised
     # the shown guidance was in the participant's frame (recorded per tick as cue_visible)
     shares = summary["cue_visible_share"]
