@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from server.cli import app
-from server.pilot.evaluate import standing_trial, summarise
+from server.pilot.evaluate import paired_against_manual, standing_trial, summarise
 
 MEASURES = {
     "trial_time_s",
@@ -39,6 +39,20 @@ def test_the_summary_is_over_participants_of_their_trial_means():
     assert (time["paper_mean"], time["paper_sd"]) == (41.57, 14.73)
     assert "paper_mean" not in out["MC"]["collisions"]
     assert out["MC"]["success_rate"] == 0.75 and out["MC"]["trials"] == 4
+
+
+def test_the_paired_difference_is_the_condition_minus_manual_control():
+    def trial(p: int, condition: str, rate: float, time_s: float) -> dict:
+        metrics = {"robot_initiated_intimate_per_min": rate, "trial_time_s": time_s}
+        return {"participant": p, "condition": condition, "metrics": metrics}
+
+    # HV-T halves every participant's rate and takes 10 s longer than MC
+    trials = [trial(p, "MC", 0.4 + 0.1 * p, 40.0 + p) for p in range(5)]
+    trials += [trial(p, "HV-T", 0.2 + 0.05 * p, 50.0 + p) for p in range(5)]
+    out = paired_against_manual(trials, ("MC", "HV-T"), seed=1)["HV-T"]
+    rate, time_s = out["robot_initiated_intimate_per_min"], out["trial_time_s"]
+    assert rate["mean"] == pytest.approx(-0.3) and rate["ci_high"] < 0.0 and rate["n"] == 5
+    assert time_s["mean"] == pytest.approx(10.0) and time_s["ci_low"] == pytest.approx(10.0)
 
 
 def test_unknown_conditions_and_presets_are_refused_by_name():

@@ -303,9 +303,9 @@ def paired_against_manual(
             both = sorted(set(mc) & set(other))
             if len(both) < 2:
                 continue
-            d = paired_bootstrap(
-                np.array([other[p] for p in both]),
+            d = paired_bootstrap(  # b - a: the condition minus MC
                 np.array([mc[p] for p in both]),
+                np.array([other[p] for p in both]),
                 seed=derive_seed(seed, "paired", cond, measure),
             )
             entry[measure] = {"mean": d.mean, "ci_low": d.ci_low, "ci_high": d.ci_high, "n": d.n}
