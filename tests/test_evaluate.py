@@ -118,6 +118,8 @@ def test_evaluate_prints_the_paper_row_beside_the_simulated_one(tmp_path):
     assert any(r.startswith("trial_time_s,paper,M,41.57,49.68,7.29,5.0,0.199") for r in table)
     assert "simulated participants" in (tmp_path / "table1.html").read_text()
     assert (tmp_path / "table1.png").stat().st_size > 10_000
+    assert (tmp_path / "power.png").stat().st_size > 10_000  # with --power, its figure
+    assert (tmp_path / "power.svg").read_text().count("<path") > 10
     assert json.loads((tmp_path / "evaluation.json").read_text()) == out
 
 

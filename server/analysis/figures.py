@@ -175,3 +175,33 @@ def simulated_study_figure(evaluation: dict[str, Any], out_base: Path) -> list[P
         )
         fig.tight_layout()
         return _save(fig, out_base)
+
+
+def power_figure(power: dict[str, Any], out_base: Path, title: str) -> list[Path]:
+    """Write `out_base`.png and .svg: per measure, the Friedman test's power (the share of
+    bootstrap studies with p < alpha) against the study size, 0.8 dashed; `power` is the
+    `power` object of a `socnav evaluate --power` run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from server.analysis.config import OBJECTIVE_SPECS
+
+    sizes = [int(n) for n in power["sizes"]]
+    with plt.rc_context({"svg.hashsalt": "socnav-power", "font.size": 9}):
+        fig, ax = plt.subplots(figsize=(9.5, 4.2), dpi=150)
+        for key, curve in power["by_measure"].items():
+            spec = OBJECTIVE_SPECS.get(key)
+            label = spec.label if spec is not None else key
+            ax.plot(sizes, [curve[str(n)] for n in sizes], marker="o", label=label)
+        ax.axhline(0.8, color="black", linestyle="--", linewidth=1)
+        ax.set_xticks(sizes)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("participants")
+        ax.set_ylabel(f"power (Friedman p < {power['alpha']})")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        fig.tight_layout()
+        return _save(fig, out_base)

@@ -36,8 +36,9 @@ def _progress_bar() -> object:
 
 
 def write_evaluation(evaluation: dict, out_dir: Path) -> list[Path]:
-    """The run's simulated Table I (HTML, CSV), its JSON and its figure, in `out_dir`."""
-    from server.analysis.figures import simulated_study_figure
+    """The run's simulated Table I (HTML, CSV), its JSON and its figure, in `out_dir`; with
+    power curves (`--power`), their figure too (`power.png`, `.svg`)."""
+    from server.analysis.figures import power_figure, simulated_study_figure
     from server.analysis.tables import simulated_table1_csv, simulated_table1_html
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -50,7 +51,15 @@ def write_evaluation(evaluation: dict, out_dir: Path) -> list[Path]:
     for name, text in files.items():
         (out_dir / name).write_text(text)
         written.append(out_dir / name)
-    return written + simulated_study_figure(evaluation, out_dir / "table1")
+    written += simulated_study_figure(evaluation, out_dir / "table1")
+    if evaluation.get("power"):
+        title = (
+            f"Power by study size, bootstrap over {evaluation['participants']} simulated "
+            f"participants (seed {evaluation['seed']}, assistant "
+            f"{evaluation.get('assistant', 'default')})"
+        )
+        written += power_figure(evaluation["power"], out_dir / "power", title)
+    return written
 
 
 @app.command()
