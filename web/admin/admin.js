@@ -480,13 +480,13 @@ async function studyView(id) {
     ),
     closed ? h("p", { class: "hint", id: "closed-note" }, `Closed ${when(study.closed_at)}: no more enrolments.`) : null,
     counterbalanceSection(balance),
-    powerSection(id),
     table(
       `Participants (${people.length})`,
       ["Code", "Status", "Row", "Testing block order", "Progress", "Participant link", "Actions"],
       rows,
       { id: "participants" },
     ),
+    powerSection(id),
     h(
       "details",
       { class: "config" },
@@ -528,7 +528,7 @@ function powerSection(id) {
     h(
       "p",
       { class: "hint" },
-      "For each study size, the share of simulated studies whose Friedman test across the conditions reaches p < 0.05, each study drawn with replacement from this study's participants who completed every condition so far. Before anyone takes part, run simulated participants into it: ./socnav pilot --study followed by its name. The curve says how many participants the differences seen so far need, not that they are real; with few participants it is rough.",
+      "For each study size: the share of simulated studies, drawn with replacement from the participants who completed every condition so far, whose Friedman test across the conditions reaches p < 0.05. It says how many participants the differences seen so far need, not that they are real. Before anyone takes part, run simulated participants into the study: ./socnav pilot --study followed by its name.",
     ),
     body,
   );
