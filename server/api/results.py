@@ -164,38 +164,30 @@ def condition_paths(
     return ConditionPathsOut(study=s.name, **paths(db, s.name, stride, include_slow))
 
 
-MAX_POWER_SIZES = 12
-"""The most study sizes one power request may ask for."""
+_POWER_SIZE = "(?:[2-9]|[1-9][0-9]{1,2}|1000)"
+POWER_SIZES_PATTERN = f"^{_POWER_SIZE}(?:,{_POWER_SIZE}){{0,11}}$"
+"""A power request's `sizes`: 1 to 12 comma-separated study sizes from 2 to 1000."""
 
 
 def _power_sizes(text: str | None, design_rows: int) -> list[int]:
-    """`sizes` of a power request: comma-separated study sizes (2-1000), or by default one to
+    """`sizes` of a power request (validated by `POWER_SIZES_PATTERN`), or by default one to
     six complete Williams designs of the study's conditions."""
     if text is None:
         return [design_rows * k for k in range(1, 7)]
-    try:
-        sizes = [int(part) for part in text.split(",")]
-    except ValueError:
-        sizes = []
-    if not sizes or len(sizes) > MAX_POWER_SIZES or any(not 2 <= n <= 1000 for n in sizes):
-        raise field_error(
-            422,
-            ["query", "sizes"],
-            f"sizes: 1 to {MAX_POWER_SIZES} comma-separated study sizes from 2 to 1000",
-            "value_error",
-        )
-    return sorted(set(sizes))
+    return sorted({int(part) for part in text.split(",")})
 
 
-@router.get(
-    "/studies/{study_id}/results/power", dependencies=authed, responses=READ | errors(404, 422)
-)
+@router.get("/studies/{study_id}/results/power", dependencies=authed, responses=READ | errors(404))
 def power(
     study_id: RowId,
     db: DbSession,
     sizes: Annotated[
         str | None,
-        Query(max_length=100, description="study sizes, e.g. 6,12,18 (default: 1-6 designs)"),
+        Query(
+            pattern=POWER_SIZES_PATTERN,
+            description="1 to 12 study sizes from 2 to 1000, e.g. 6,12,18 (default: one to six "
+            "complete Williams designs)",
+        ),
     ] = None,
     include_slow: IncludeSlow = False,
 ) -> PowerOut:
