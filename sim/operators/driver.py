@@ -103,6 +103,14 @@ class DriverTraits(_Strict):
         0.5, ge=0, le=1, description="the weight of the steering bars' suggested turn in its intent"
     )
 
+    def compliance(self, cue: Literal["haptic", "path", "bars"]) -> float:
+        """Its compliance with one cue: the guidance force, the red trajectory or the bars."""
+        return {
+            "haptic": self.haptic_compliance,
+            "path": self.path_compliance,
+            "bars": self.bars_compliance,
+        }[cue]
+
 
 class TraitDistribution(_Strict):
     """How one trait varies between participants, clipped to [low, high]: normal (mean,

@@ -77,7 +77,7 @@ class GuidedDriver(Driver):
         stick = super().command(state)
         if not self.haptic or not self._shown:
             return stick
-        c = FIRM_COMPLIANCE if self._pushing(state.t_s) else self.traits.haptic_compliance
+        c = FIRM_COMPLIANCE if self._pushing(state.t_s) else self.traits.compliance("haptic")
         return haptic_handle(stick, self._shown[-1].v_opt, c, self.force_ratio, self.limits)
 
     def _decide(self, state: WorldState) -> Command:
@@ -96,9 +96,7 @@ class GuidedDriver(Driver):
         )
         if suggestion is None:
             return own
-        t = self.traits
-        c = t.path_compliance if self.cue == "path" else t.bars_compliance
-        return blend(own, suggestion, c, self.limits)
+        return blend(own, suggestion, self.traits.compliance(self.cue), self.limits)
 
     def _pushing(self, t_s: float) -> bool:
         return t_s < self._push_until

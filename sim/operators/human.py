@@ -92,12 +92,7 @@ class OperatorParams:
     def compliance_for(self, cue: Cue | Literal["haptic"]) -> float:
         """The weight of the assistant's suggestion by this cue (the force, the red
         trajectory or the bars): `compliance` when set, else the traits' for that cue."""
-        if self.compliance is not None:
-            return self.compliance
-        t = self.traits
-        return {"haptic": t.haptic_compliance, "path": t.path_compliance}.get(
-            cue, t.bars_compliance
-        )
+        return self.compliance if self.compliance is not None else self.traits.compliance(cue)
 
 
 @dataclass(frozen=True, slots=True)
