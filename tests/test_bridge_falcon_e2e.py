@@ -68,7 +68,6 @@ def test_unplug_and_replug_recover_within_3_s_at_zero_force(firmware) -> None:
         loop = runner.loop
         await until(lambda: forcing(runner), 60.0, "no force after homing")
         assert emu.obs.max_abs_motor > 0  # the Falcon is rendering it
-        t_unplug = time.monotonic()
         emu.unplug()  # power goes with the cable: firmware and calibration are lost
         await until(lambda: loop.output.handle.status == "fault", 10.0, "unplug not noticed")
         assert (loop.output.fx_n, loop.output.fy_n, loop.output.v_mps) == (0.0, 0.0, 0.0)
@@ -82,7 +81,10 @@ def test_unplug_and_replug_recover_within_3_s_at_zero_force(firmware) -> None:
         assert loop.iterations - n0 > 0.25 * 1000 * reopen_s
         await until(lambda: loop.output.handle.status == "ok", 30.0, "not homed again")
         t_ok = next(t for t, st in loop.status_changes if t > t_replug and st == "ok")
-        recovery = [m for t, m, _ in emu.obs.motor_log.copy() if t_unplug <= t < t_ok]
+        # Nothing reaches an unplugged Falcon; a frame written just before the unplug can still
+        # arrive after it (line time), so the recovery's frames are those from the replug on.
+        t_back = emu.replugged_at if emu.replugged_at is not None else t_replug
+        recovery = [m for t, m, _ in emu.obs.motor_log.copy() if t_back <= t < t_ok]
         assert recovery and all(m == (0, 0, 0) for m in recovery)  # zero force throughout
         await until(lambda: forcing(runner), 30.0, "force did not come back")
         stop.set()
