@@ -1,11 +1,18 @@
 """`socnav bench stream`: N real websocket clients against a real server, per case.
 
-`HeadlessSession` is a real websocket client of `/ws/session/{token}`: it decodes every frame,
-acknowledges it, sends commands at 30 Hz and measures frame rate, frame age and input latency.
+`HeadlessSession` is a real websocket client of `/ws/session/{token}`: it acknowledges every
+frame, sends commands at 30 Hz and measures frame rate, frame age and input latency. It decodes
+(verifies) one frame in `decode_every` (the bench: one in ten, so that the clients' decoding
+takes less of the machine the server runs on) and reads each decoded frame's JPEG quality from
+its quantisation table (`jpeg_quality_of`): what the participant got, not what the server says.
 
 The server runs as its own process tree (web process + shards); every client runs in a
 process of its own so that decoding frames does not share a GIL with the other clients.
-CPU is read from /proc for the server's process tree (percent of one core, so 2 cores = 200).
+CPU is read from /proc for the server's process tree (percent of one core, so 2 cores = 200),
+and per session-second by process (web, shard, render: the tree's depths 0, 1 and 2). Beside
+it, `bare_encode_ms_median` is the CPU time of encoding a finished frame of the stream (one the
+clients received, decoded) at the stream's quality, in the same run: the floor of any pipeline,
+30 of them a second per session.
 The machine as a whole is read from /proc/stat over the same window: how busy it was (server,
 clients and anything else) and how much of it the hypervisor took (steal: time our virtual
 CPUs wanted to run but the host ran someone else), so that a case can be read against the
@@ -26,9 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from server.live.protocol import unpack_frame_header
+from server.live.protocol import FRAME_HEADER, unpack_frame_header
 from server.live.shard import hist_percentile_ms
 from server.pilot.clients import ServerProcess, walk_to_first_hall_trial
+from server.settings import Settings
 
 
 @dataclass
@@ -38,6 +46,8 @@ class SessionStats:
     last_frame_s: float | None = None
     frame_age_ms: list[float] = field(default_factory=list)
     input_latency_ms: list[float] = field(default_factory=list)
+    jpeg_quality: list[int] = field(default_factory=list)
+    """The quality of each decoded frame (from its quantisation table)."""
     telemetry: list[dict] = field(default_factory=list)
     messages: list[dict] = field(default_factory=list)
 
@@ -54,9 +64,18 @@ class SessionStats:
 class HeadlessSession:
     """A participant's page without the page: decode, ack, command at 30 Hz, measure."""
 
-    def __init__(self, base_url: str, token: str, decode: bool = True, ack: bool = True) -> None:
+    def __init__(
+        self,
+        base_url: str,
+        token: str,
+        decode: bool = True,
+        ack: bool = True,
+        decode_every: int = 1,
+    ) -> None:
         self.url = base_url.replace("http://", "ws://") + f"/ws/session/{token}"
         self.decode = decode
+        self.decode_every = decode_every
+        self.last_jpeg: bytes | None = None
         self.ack = ack
         self.stats = SessionStats()
         self.x = 0.0
@@ -107,10 +126,13 @@ class HeadlessSession:
                                 await ws.send(json.dumps({"type": "start"}))
                         continue
                     seq, _sim_t, sent_s, cmd_seq = unpack_frame_header(msg)
-                    if self.decode:
-                        decode_jpeg(msg[28:], fast=True)
-                    now_wall, now = time.time(), time.monotonic()
                     st = self.stats
+                    if self.decode and st.frames % self.decode_every == 0:
+                        jpeg = msg[FRAME_HEADER.size :]
+                        decode_jpeg(jpeg, fast=True)
+                        st.jpeg_quality.append(jpeg_quality_of(jpeg))
+                        self.last_jpeg = jpeg
+                    now_wall, now = time.time(), time.monotonic()
                     st.frames += 1
                     st.first_frame_s = st.first_frame_s or now
                     st.last_frame_s = now
@@ -141,6 +163,36 @@ class HeadlessSession:
             await asyncio.sleep(max(0.0, nxt - time.monotonic()))
 
 
+STD_LUMINANCE_QT = (
+    16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55,
+    14, 13, 16, 24, 40, 57, 69, 56, 14, 17, 22, 29, 51, 87, 80, 62,
+    18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55, 64, 81, 104, 113, 92,
+    49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99,
+)  # fmt: skip
+"""ITU-T T.81 Annex K table K.1 (natural order), which libjpeg scales by quality."""
+
+
+def _libjpeg_table(quality: int) -> np.ndarray:
+    """The luminance table libjpeg's jpeg_set_quality(q, force_baseline) writes."""
+    scale = 5000 // quality if quality < 50 else 200 - 2 * quality
+    t = (np.asarray(STD_LUMINANCE_QT) * scale + 50) // 100
+    return np.clip(t, 1, 255)
+
+
+_TABLES = {q: np.sort(_libjpeg_table(q)) for q in range(1, 101)}
+
+
+def jpeg_quality_of(jpeg: bytes) -> int:
+    """The libjpeg quality (1-100) whose luminance table is closest to the JPEG's first
+    quantisation table (DQT segment; 8-bit baseline tables, compared as sorted values so the
+    zig-zag order does not matter); 0 when the data has no DQT."""
+    i = jpeg.find(b"\xff\xdb")
+    if i < 0 or i + 5 + 64 > len(jpeg):
+        return 0
+    table = np.sort(np.frombuffer(jpeg, np.uint8, 64, i + 5).astype(np.int64))
+    return min(_TABLES, key=lambda q: int(np.abs(_TABLES[q] - table).sum()))
+
+
 def percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
@@ -148,22 +200,40 @@ def percentile(values: list[float], q: float) -> float | None:
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def _tree_cpu_s(pid: int) -> float:
-    """utime + stime (s) of a process and its live descendants (the web process, its shards
-    and their render processes)."""
-    total = 0.0
-    todo = [pid]
+ROLES = ("web", "shard", "render")
+"""The server's processes by depth in its tree: the web process, its shards, their renderers."""
+
+
+def _tree_cpu_s(pid: int) -> dict[str, float]:
+    """utime + stime (s) of a process and its live descendants by role (`ROLES`: depth 0, 1,
+    2 and deeper; multiprocessing's resource tracker, a shard's sibling, is about 0)."""
+    total = dict.fromkeys(ROLES, 0.0)
+    todo = [(pid, 0)]
     while todo:
-        p = todo.pop()
+        p, depth = todo.pop()
         try:
             fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+        total[ROLES[min(depth, 2)]] += (int(fields[11]) + int(fields[12])) / CLK_TCK
         children = Path(f"/proc/{p}/task/{p}/children")
         with contextlib.suppress(OSError):
-            todo += [int(c) for c in children.read_text().split()]
+            todo += [(int(c), depth + 1) for c in children.read_text().split()]
     return total
+
+
+def bare_encode_ms_median(jpeg: bytes, quality: int, repeats: int = 200) -> float:
+    """CPU ms (this thread) of encoding the finished frame that `jpeg` holds, median of
+    `repeats`: the floor under any frame pipeline on this machine, now."""
+    from server.render.jpeg import decode_jpeg, encode_jpeg
+
+    frame = decode_jpeg(jpeg)
+    times = []
+    for _ in range(repeats):
+        t0 = time.thread_time()
+        encode_jpeg(frame, quality)
+        times.append((time.thread_time() - t0) * 1000.0)
+    return float(np.median(times))
 
 
 def _machine_ticks() -> tuple[int, int, int]:
@@ -186,8 +256,12 @@ def machine_share_percent(
     )
 
 
+DECODE_EVERY = 10
+"""The bench's clients decode (and verify) one frame in this many."""
+
+
 def _client(base_url: str, token: str, seconds: float, out: mp.Queue) -> None:
-    hs = HeadlessSession(base_url, token)
+    hs = HeadlessSession(base_url, token, decode_every=DECODE_EVERY)
     hs.x = 0.6
     asyncio.run(hs.run(seconds))
     s = hs.stats
@@ -197,6 +271,8 @@ def _client(base_url: str, token: str, seconds: float, out: mp.Queue) -> None:
             "frames": s.frames,
             "frame_age_ms": s.frame_age_ms,
             "input_latency_ms": s.input_latency_ms,
+            "jpeg_quality": s.jpeg_quality,
+            "last_jpeg": hs.last_jpeg,
         }
     )
 
@@ -254,6 +330,7 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
         cpu0, t0, m0 = _tree_cpu_s(srv.proc.pid), time.monotonic(), _machine_ticks()
         results = [out.get(timeout=seconds + 120) for _ in procs]
         cpu1, t1, m1 = _tree_cpu_s(srv.proc.pid), time.monotonic(), _machine_ticks()
+        quality = Settings().jpeg_quality  # the server's (same environment)
         hist1 = _lag_hist(srv)
         for p in procs:
             p.join(timeout=10)
@@ -261,6 +338,10 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
     lat = [a for r in results for a in r["input_latency_ms"]]
     lag = hist1 - hist0 if hist1.shape == hist0.shape else hist1
     busy, steal = machine_share_percent(m0, m1)
+    cpu_s = {role: cpu1[role] - cpu0[role] for role in ROLES}
+    session_s = n * (t1 - t0)
+    qualities = [q for r in results for q in r["jpeg_quality"]]
+    jpeg = next((r["last_jpeg"] for r in results if r["last_jpeg"]), None)
     return {
         "sessions": n,
         "fps_min": round(min(r["fps"] for r in results), 2),
@@ -271,7 +352,13 @@ def run_case(n: int, seconds: float, shards: int) -> dict:
         "input_latency_ms_p99": _r(percentile(lat, 99)),
         "tick_lag_ms_p99": _r(hist_percentile_ms(lag, 99)),
         "machine_lag_ms_p99": floor_ms,
-        "cpu_percent": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 1),
+        "cpu_percent": round(100.0 * sum(cpu_s.values()) / (t1 - t0), 1),
+        "server_cpu_ms_per_session_s": round(1000.0 * sum(cpu_s.values()) / session_s, 1),
+        "server_cpu_ms_per_session_s_by_process": {
+            role: round(1000.0 * cpu_s[role] / session_s, 1) for role in ROLES
+        },
+        "bare_encode_ms_median": _r(None if jpeg is None else bare_encode_ms_median(jpeg, quality)),
+        "jpeg_quality_median": None if not qualities else int(np.median(qualities)),
         "machine_busy_percent": busy,
         "machine_steal_percent": steal,
         "seconds": seconds,
@@ -284,4 +371,9 @@ def _r(x: float | None) -> float | None:
 
 def run_stream_bench(counts: list[int], seconds: float, shards: int) -> dict:
     cases = [run_case(n, seconds, shards) for n in counts]
-    return {"cases": cases, "shards": shards, "cores": os.cpu_count()}
+    return {
+        "cases": cases,
+        "shards": shards,
+        "cores": os.cpu_count(),
+        "clients_decode": f"one frame in {DECODE_EVERY}",
+    }

@@ -69,6 +69,8 @@ class LiveTrial:
         """The robot reached the flag at least once while the trial ran."""
         clearance = clearances_m(self.episode.state)
         self._nearest_m = float(clearance.min()) if clearance.size else math.inf
+        self._cue_visible: bool | None = None
+        """Whether the cue was in the last frame drawn (`tick(frame_due=...)`)."""
 
     # -- what the frames and telemetry show --------------------------------------------
     @property
@@ -137,8 +139,12 @@ class LiveTrial:
         return TrialEvent(t_s=self.trial_clock_s, kind=kind, detail=detail or {})
 
     # -- the tick ------------------------------------------------------------------------
-    def tick(self) -> TickOutput | None:
-        """Advance one dt; None when paused or finished (the world is frozen)."""
+    def tick(self, frame_due: bool = True) -> TickOutput | None:
+        """Advance one dt; None when paused or finished (the world is frozen).
+
+        `frame_due`: a frame of this tick will be drawn. The sample's `cue_visible` is what
+        the participant's frame shows, so it is computed on those ticks and held on the ticks
+        between frames (which show the previous frame); None whenever no guidance is shown."""
         if not self.trial.stepping:
             return None
         cmd = self._new_command
@@ -150,6 +156,11 @@ class LiveTrial:
         if not self.trial.running:
             return out
         self.goal_reached = self.goal_reached or step.state.goal_reached
+        if frame_due or self._cue_visible is None:
+            # the frame is drawn later, in the render process, by the same camera model
+            self._cue_visible = cue_visible(self.spec.condition, decision, step.state, CAMERA)
+        elif not decision.guidance_visible:
+            self._cue_visible = None
         out.sample = TickSample.of(
             self.episode.tick,
             step.t_s,
@@ -158,8 +169,7 @@ class LiveTrial:
             decision,
             self.spec.condition,
             step.nearest_clearance_m,
-            # the frame is drawn later, in the render process, by the same camera model
-            cue_visible(self.spec.condition, decision, step.state, CAMERA),
+            self._cue_visible,
         )
         out.events.extend(
             TrialEvent(t_s=step.t_s, kind="collision", detail={"with": c.kind, "id": c.other_id})

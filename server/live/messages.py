@@ -222,6 +222,8 @@ class RenderJob:
     layout: str
     condition: Condition
     cue_palette: CuePaletteName = "paper"
+    jpeg_quality: int = 80
+    """The session's quality now (server.live.streamrate); the map uses the server's."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -118,8 +118,9 @@ def render_main(conn: Connection, jpeg_quality: int, workers: int, nice: int) ->
             layout = load_layout(job.layout)
             if job.view == "camera":
                 jpeg = renderer.camera_jpeg(
-                    job.state, job.decision, job.condition, layout, job.cue_palette
-                )
+                    job.state, job.decision, job.condition, layout, job.cue_palette,
+                    job.jpeg_quality,
+                )  # fmt: skip
                 header = pack_frame_header(job.seq, job.state.t_s, 0.0, job.cmd_seq)
             else:
                 jpeg = renderer.map_jpeg(job.state, job.decision, layout)

@@ -65,6 +65,7 @@ from server.live.messages import (
 from server.live.protocol import FRAME_WINDOW
 from server.live.recorder import Recorder
 from server.live.renderproc import RenderProcess
+from server.live.streamrate import StreamRate, StreamRecord
 from server.trial.episode import warm_up_layouts
 from server.trial.status import TrialStatus
 from server.trial.store import StoreFactory
@@ -251,6 +252,13 @@ class _Slot:
     """When the shard paused the trial for slow motion (None: it did not)."""
     judged_from_s: float = 0.0
     """The trial's running wall time from which its live factor counts against the floor."""
+    rate: StreamRate = field(default_factory=StreamRate)
+    """The session's frame rate and JPEG quality now (kept from trial to trial)."""
+    record: StreamRecord = field(default_factory=lambda: StreamRecord(0.0))
+    """What this trial's stream delivered while it ran (its metrics' `stream`)."""
+    submitted: dict[int, tuple[float, int]] = field(default_factory=dict)
+    """Camera frames in flight: seq -> (submitted at, monotonic s; JPEG quality)."""
+    last_running_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -284,6 +292,8 @@ class Shard:
         self.lag_hist = np.zeros(LAG_BINS + 1, dtype=np.int64)
         self._opening: dict[str, str] = {}
         self._audience: dict[tuple[str, str], bool] = {}
+        self._rates: dict[str, StreamRate] = {}
+        """Each session's stream level, carried from one trial to the next."""
         """(sid, audience) -> on: the web process's word, kept across the session's trials."""
         self._loader = ThreadPoolExecutor(1, "loader")
         self.pace = PaceMeter(self.tick_hz)
@@ -446,8 +456,7 @@ class Shard:
             case Ack(sid=sid, frame_seq=seq):
                 slot = self.slots.get(sid)
                 if slot is not None and slot.acked_seq < seq <= slot.frame_seq:
-                    slot.in_flight -= seq - slot.acked_seq
-                    slot.acked_seq = seq
+                    self._acked(slot, seq)
             case Start(sid=sid):
                 self._lifecycle(sid, lambda t: t.start())
             case Pause(sid=sid, reason=reason):
@@ -469,10 +478,32 @@ class Shard:
             case _:
                 log.error("shard: unknown message %r", msg)
 
+    def _acked(self, slot: _Slot, seq: int) -> None:
+        """The page drew frames up to `seq`: credits back, and the stream level learns their
+        age (a change of level is recorded as the trial's `stream_level` event)."""
+        now = time.monotonic()
+        running = slot.trial.status is TrialStatus.RUNNING
+        for s in range(slot.acked_seq + 1, seq + 1):
+            sent = slot.submitted.pop(s, None)
+            if sent is not None:
+                slot.rate.acked((now - sent[0]) * 1000.0)
+                if running:
+                    slot.record.frame(sent[1])
+        slot.in_flight -= seq - slot.acked_seq
+        slot.acked_seq = seq
+        self._update_rate(slot, now)
+
+    def _update_rate(self, slot: _Slot, now_s: float) -> None:
+        rate = slot.rate
+        if rate.update(now_s) and slot.trial.status is TrialStatus.RUNNING:
+            event = slot.trial.event("stream_level", dict(rate.last_change))
+            self.recorder.event(slot.trial.spec.uid, event)
+
     def _watch(self, slot: _Slot, audience: str, on: bool) -> None:
         if audience == "viewer":
             slot.viewer = on
             slot.in_flight, slot.acked_seq = 0, slot.frame_seq
+            slot.submitted.clear()
         elif audience == "perceiver":
             slot.perceiver = on
         elif audience == "monitor":
@@ -507,7 +538,11 @@ class Shard:
         if self._opening.get(sid) != trial.spec.uid:
             return
         del self._opening[sid]
-        slot = _Slot(sid, trial)
+        floor = trial.spec.stream_floor_fps
+        rate = self._rates.get(sid)
+        if rate is None or rate.floor_fps != floor:
+            rate = self._rates[sid] = StreamRate(floor, self.config.jpeg_quality)
+        slot = _Slot(sid, trial, rate=rate, record=StreamRecord(floor))
         for audience in ("viewer", "perceiver", "monitor", "device"):
             if self._audience.get((sid, audience), False):
                 self._watch(slot, audience, True)
@@ -552,12 +587,25 @@ class Shard:
         if trial.spec.realtime_floor is not None:
             self._keep_pace(slot, trial.spec.realtime_floor, now_s)
         running = trial.status is TrialStatus.RUNNING
-        out = trial.tick()
+        slot.phase.follow(trial.cmd_seq, n, self.frame_every)  # the tick applies cmd_seq
+        frame_tick = slot.phase.due(n, self.frame_every)
+        wanted = draw = False
+        if frame_tick and slot.viewer and slot.rate.due():
+            wanted = True
+            draw = slot.in_flight < FRAME_WINDOW and not self._rendering_for("camera", slot)
+            slot.rate.sent(now_s, blocked=not draw)
+            if not draw:
+                self._update_rate(slot, now_s)
+        # cue_visible: what the frame drawn on this tick shows (held between frames)
+        out = trial.tick(frame_due=draw if slot.viewer else frame_tick)
         if running and out is not None:
             slot.run_clock.running_tick(now_s, DT_S)
+            if slot.last_running_s is not None:
+                slot.record.running(now_s - slot.last_running_s)
+            slot.last_running_s = now_s
         else:
             slot.run_clock.interrupted()
-        slot.phase.follow(trial.cmd_seq, n, self.frame_every)
+            slot.last_running_s = None
         if out is not None:
             uid = trial.spec.uid
             if out.sample is not None:
@@ -574,19 +622,22 @@ class Shard:
             if frames is not None:
                 slot.map_seq += 1
                 self._submit(frames, slot, self._job(slot, "map", slot.map_seq))
-        if slot.phase.due(n, self.frame_every) and slot.viewer:
+        if wanted:
             tel = trial.telemetry(in_view=slot.perceiver)
             tel["realtime_factor"] = factor = slot.run_clock.live_factor(self.time_scale)
             tel["slow_motion"] = factor is not None and factor < SLOW_MOTION_FACTOR
+            rate = slot.rate
+            tel["stream"] = {"fps": rate.fps, "jpeg_quality": rate.jpeg_quality}
             self.send(Telemetry(slot.sid, tel))
-            if slot.in_flight < FRAME_WINDOW and not self._rendering_for("camera", slot):
-                frames = self._render_process()
-                if frames is not None:
-                    slot.in_flight += 1
-                    slot.frame_seq += 1
-                    job = self._job(slot, "camera", slot.frame_seq)
-                    if not self._submit(frames, slot, job):
-                        slot.in_flight -= 1
+            frames = self._render_process() if draw else None
+            if frames is not None:
+                slot.in_flight += 1
+                slot.frame_seq += 1
+                job = self._job(slot, "camera", slot.frame_seq)
+                slot.submitted[slot.frame_seq] = (now_s, job.jpeg_quality)
+                if not self._submit(frames, slot, job):
+                    slot.in_flight -= 1
+                    slot.submitted.pop(slot.frame_seq, None)
 
     @staticmethod
     def _job(slot: _Slot, view: str, seq: int) -> RenderJob:
@@ -601,6 +652,7 @@ class Shard:
             trial.spec.layout,
             trial.spec.condition,
             trial.spec.cue_palette,
+            slot.rate.jpeg_quality,
         )
 
     def _rendering_for(self, view: str, slot: _Slot) -> bool:
@@ -657,6 +709,7 @@ class Shard:
         trial = slot.trial
         uid = trial.spec.uid
         realtime = slot.run_clock.summary(self.time_scale)
+        stream = slot.record.summary()
 
         # Metrics are read in the writer thread, after the last samples are durable.
         def report() -> None:
@@ -666,6 +719,7 @@ class Shard:
                 log.exception("shard: metrics of %s failed", uid)
                 metrics = {"metrics_error": f"{type(exc).__name__}: {exc}"}
             metrics["realtime"] = realtime
+            metrics["stream"] = stream
             self.send(Finished(slot.sid, uid, metrics))
 
         self.recorder.flush_then(uid, report)

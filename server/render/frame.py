@@ -54,7 +54,7 @@ class FrameRenderer:
     ) -> np.ndarray:
         """The BGR camera image with the condition's overlays in `palette`'s colours."""
         scene = self.scene(layout)
-        img, _ = scene.render(state)
+        img, _ = scene.render(state, with_info=False)
         draw_overlays(img, condition, decision, state, scene.params, palette=palette)
         return img
 
@@ -65,10 +65,12 @@ class FrameRenderer:
         condition: Condition,
         layout: Layout,
         palette: CuePaletteName = "paper",
+        jpeg_quality: int | None = None,
     ) -> bytes:
-        """The encoded JPEG of `camera_image(...)`."""
+        """The encoded JPEG of `camera_image(...)`, at `jpeg_quality` (default: the
+        renderer's)."""
         img = self.camera_image(state, decision, condition, layout, palette)
-        return encode_jpeg(img, self.jpeg_quality)
+        return encode_jpeg(img, jpeg_quality or self.jpeg_quality)
 
     def map_jpeg(self, state: WorldState, decision: Decision, layout: Layout) -> bytes:
         """The experimenter's top-down view, JPEG-encoded (no world time on it: the monitor

@@ -145,6 +145,10 @@ class StudyConfig(_Strict):
     this (e.g. 0.8; None: never pause). Trials below it, or below SLOW_TRIAL_FACTOR (0.9,
     server.analysis.from_db) without a floor, are flagged slow and left out of the analysis
     by default."""
+    stream_floor_fps: float = Field(default=15.0, ge=5.0, le=30.0)
+    """The lowest frame rate the camera stream may adapt down to when the server or the
+    participant's connection cannot carry 30 fps (server.live.streamrate: the JPEG quality goes
+    down first). Each trial's metrics record what it got (`stream`)."""
     tutorials: dict[str, Tutorial] = Field(default_factory=dict)
     """Per condition name, the card shown before its first trial; a condition without one gets
     a card made of its cues' CUE_TEXTS (`tutorial`)."""

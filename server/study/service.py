@@ -528,6 +528,7 @@ def trial_spec(t: Trial, cfg: StudyConfig, reason: str | None = None) -> TrialSp
         min_drive_s=fam.min_drive_s if practice else 0.0,
         goal_required=fam.goal_required if practice else False,
         realtime_floor=cfg.realtime_floor,
+        stream_floor_fps=cfg.stream_floor_fps,
     )
 
 

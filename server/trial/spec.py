@@ -38,6 +38,8 @@ class TrialSpec:
     realtime_floor: float | None = None
     """The study's floor on the real-time factor: below it the running trial pauses until the
     machine keeps up again (None: it runs on, in slow motion, flagged for the analysis)."""
+    stream_floor_fps: float = 15.0
+    """The study's floor on the camera stream's frame rate (server.live.streamrate)."""
     attempt: int = 1
     reason: str | None = None
     """Why this attempt exists, in the participant's words (None for a first attempt): e.g.

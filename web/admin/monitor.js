@@ -101,6 +101,7 @@ export class LiveMonitor {
         field("connection", "Browser / device"),
         field("device", "Device"),
         field("realtime", "Real time"),
+        field("stream", "Stream sent (fps / JPEG quality)"),
         field("client", "Participant's page (fps / input latency)"),
       ),
     );
@@ -243,6 +244,12 @@ export class LiveMonitor {
       const rf = m.realtime_factor;
       f.realtime.textContent = rf == null ? "–" : `${num(rf, 2)}×${m.slow_motion ? " — slow motion!" : ""}`;
       f.realtime.classList.toggle("warn", !!m.slow_motion);
+    }
+    if (m.stream) {
+      const s = m.stream;
+      const reduced = s.fps < 30 || s.jpeg_quality < 80;
+      f.stream.textContent = `${num(s.fps, 0)} fps / quality ${s.jpeg_quality}${reduced ? " — reduced (server or connection busy)" : ""}`;
+      f.stream.classList.toggle("warn", reduced);
     }
     if ("client" in m) {
       const c = m.client;

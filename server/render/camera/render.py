@@ -365,9 +365,10 @@ class Scene:
                 cv2.polylines(img, segs, False, colour, 1, cv2.LINE_8, 4)
 
     def render(
-        self, state: WorldState, out: np.ndarray | None = None
+        self, state: WorldState, out: np.ndarray | None = None, with_info: bool = True
     ) -> tuple[np.ndarray, RenderInfo]:
-        """Draw the camera image of `state` (into `out` if given). Returns (BGR image, info)."""
+        """Draw the camera image of `state` (into `out` if given). Returns (BGR image, info);
+        without `with_info` the info is left empty (the live stream does not need it)."""
         p = self.params
         view = CameraView.from_robot(p, state.robot)
         img = out if out is not None else np.empty_like(self._background)
@@ -440,6 +441,8 @@ class Scene:
             np.concatenate(depths),
             lay["clip"],
         )
+        if not with_info:
+            return img, info
         tag = lay["tag"][drawn]
         tid = lay["tag_id"][drawn]
         info.polygons = int(drawn.shape[0])
