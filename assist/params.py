@@ -199,6 +199,19 @@ class AssistParams(BaseModel):
         0.5, gt=0, description="Time constant of the relation smoothing (tuned)."
     )
 
+    # --- the decision rate ------------------------------------------------------------------
+    decide_every_ticks: int = Field(
+        2,
+        ge=1,
+        le=6,
+        description="Decide at least every this many ticks, and on every tick whose operator "
+        "command differs from the last decision's; between, the last decision holds. A "
+        "browser's commands come at 30 Hz, so 2 halves the decisions of keyboard and gamepad "
+        "trials; a force device's come at 200 Hz, so its trials decide every tick anyway. "
+        "Measured (`socnav bench decide-rate`, docs/assist.md): no closed-loop measure moves "
+        "beyond its paired CI around 0; 1 decides every tick.",
+    )
+
     # --- haptics (paper eq. 3; refs "Haptics: Novint Falcon") --------------------------------
     kp_n: float = Field(
         6.0, ge=0, description="Kp: N per unit of normalised command error (v/v_max, w/w_max)."

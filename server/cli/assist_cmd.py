@@ -48,6 +48,21 @@ def decide(
         )
 
 
+@bench_app.command("decide-rate")
+def bench_decide_rate(
+    participants: int = typer.Option(6, min=1, help="Simulated participants."),
+    seed: int = typer.Option(41, min=0, help="The run's seed (cohort and trial seeds)."),
+    conditions: str = typer.Option("V-T,V-B", help="Comma-separated conditions."),
+    json_out: bool = typer.Option(False, "--json", help="Print JSON (always JSON)."),
+) -> None:
+    """What deciding every 2nd tick changes when commands come at 30 Hz (a browser's rate):
+    held-tick decision differences, and closed-loop measures with paired 95 % CIs."""
+    from server.bench.decide_rate import run_decide_rate_bench
+
+    names = tuple(c.strip() for c in conditions.split(",") if c.strip())
+    print_json(run_decide_rate_bench(participants, seed, names))
+
+
 @bench_app.command("assist")
 def bench_assist(
     closed_loop: bool = typer.Option(

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from assist.guidance import disagreement
 from assist.params import preset_params
 from server.analysis.measures import MeasureMatrix, measure_matrices
 from server.analysis.measures import Observation as AnalysisObservation
@@ -79,6 +80,14 @@ class TrialJob:
     time_limit_s: float
     assistant: str = "default"
     """The assistant's preset (assist.params.PRESETS)."""
+    command_every_ticks: int = 1
+    """The participant's command is sampled every this many ticks and held between (2: a
+    browser's 30 Hz); 1: every tick."""
+    decide_every_ticks: int = 1
+    """The assistant's `decide_every_ticks`."""
+    probe_hold: bool = False
+    """Also compare, on every tick whose command was held, the new decision with the last
+    tick's (what holding it would have kept): the result's `hold_probe`."""
 
 
 def cohort(participants: int, seed: int, population: str = "population") -> list[DriverTraits]:
@@ -108,7 +117,7 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
     hfov = math.radians(CameraParams().hfov_deg)
     layout = load_layout(job.layout)
     condition = DEFAULT_CONDITIONS[job.condition]
-    params = preset_params(job.assistant)
+    params = preset_params(job.assistant, {"decide_every_ticks": job.decide_every_ticks})
     driver = GuidedDriver(
         layout,
         job.traits,
@@ -119,8 +128,11 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
         force_ratio=params.force_max_n / max(params.kp_n, 1e-9),
     )
     shown: list[Episode] = []
+    held: list[Command] = []
 
     def operator(state: WorldState) -> Command:
+        if held and state.tick % job.command_every_ticks != 0:
+            return held[0]
         decision = shown[0].decision if shown else None
         if decision is not None:
             driver.show(
@@ -132,7 +144,8 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
                     steering_bars=decision.steering_bars,
                 )
             )
-        return driver.command(state)
+        held[:] = [driver.command(state)]
+        return held[0]
 
     episode = Episode(
         layout,
@@ -144,8 +157,13 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
     )
     shown.append(episode)
     episode.start()
+    probe = HoldProbe(params) if job.probe_hold else None
     for _ in range(round(job.time_limit_s / DT_S)):
-        if episode.step(episode.u_op).ended is not None:
+        before = episode.decision
+        step = episode.step(episode.u_op)
+        if probe is not None and before is not None and step.decision is not None:
+            probe.tick(before, step.decision)
+        if step.ended is not None:
             break
     assert episode.metrics is not None
     m = episode.metrics.result()
@@ -159,8 +177,47 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
         "seed": job.seed,
         "success": success,
         "duration_s": episode.t_s,
+        "decisions": episode.decisions,
+        "decide_s": episode.decide_s,
         "metrics": m,
+        **({"hold_probe": probe.result()} if probe is not None else {}),
     }
+
+
+class HoldProbe:
+    """On ticks whose operator command is the last tick's, how the new decision differs from
+    the last one (the one `decide_every_ticks` > 1 would have held)."""
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self.held_ticks = 0
+        self.same_v_opt = 0
+        self.same_tier = 0
+        self.dv_sum = 0.0
+        self.dv_max = 0.0
+        self.force_dn_sum = 0.0
+
+    def tick(self, last, new) -> None:
+        if new.u_op != last.u_op:
+            return  # a new command: decided in any case
+        p = self.params
+        self.held_ticks += 1
+        dv = disagreement(last.v_opt, new.v_opt, p.v_max_mps, p.omega_max_radps)
+        self.same_v_opt += dv == 0.0
+        self.same_tier += last.tier == new.tier
+        self.dv_sum += dv
+        self.dv_max = max(self.dv_max, dv)
+        self.force_dn_sum += math.hypot(new.force[0] - last.force[0], new.force[1] - last.force[1])
+
+    def result(self) -> dict[str, float | int]:
+        return {
+            "held_ticks": self.held_ticks,
+            "same_v_opt": self.same_v_opt,
+            "same_tier": self.same_tier,
+            "dv_sum": self.dv_sum,
+            "dv_max": self.dv_max,
+            "force_dn_sum": self.force_dn_sum,
+        }
 
 
 def standing_trial(layout: str, scenario: str, seed: int, duration_s: float) -> int:

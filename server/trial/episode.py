@@ -100,6 +100,11 @@ class Episode:
         self.decide_s = 0.0
         """Wall time spent in the assistant's decisions so far (s)."""
         self._contacts: frozenset[tuple[str, str]] = frozenset()
+        self._decided_tick = -1
+        """The tick of the last decision (`AssistParams.decide_every_ticks`)."""
+        self.decisions = 0
+        """Decisions made so far (held ticks do not count)."""
+        self.decision: Decision | None = None
         self.u_op = self._operator_command(self.state)
         self.decision = self._decide(self.state, self.u_op)
 
@@ -170,8 +175,19 @@ class Episode:
         return self._operator(state) if self._operator is not None else state.command
 
     def _decide(self, state: WorldState, u_op: Command) -> Decision | None:
+        """The assistant's decision for this tick: a new one, or the last one held while the
+        command is the same and it is fresher than `decide_every_ticks`."""
         if self.assistant is None:
             return None
+        held = self.decision
+        if (
+            held is not None
+            and state.tick - self._decided_tick < self.params.decide_every_ticks
+            and held.u_op == self.assistant.clamp(u_op)
+        ):
+            return held
+        self._decided_tick = state.tick
+        self.decisions += 1
         t0 = time.perf_counter()
         decision = self.assistant.decide(state, u_op)
         self.decide_s += time.perf_counter() - t0
