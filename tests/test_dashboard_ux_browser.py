@@ -418,6 +418,8 @@ def test_live_monitor_has_one_trial_clock(served, browser):
     with srv.experimenter() as ex:
         hall = ex.hall_study_id()
     page.goto(f"{srv.base_url}/admin/#/study/{hall}")
+    # the hall study's page, not the one before it (a hash change renders asynchronously)
+    expect(page.get_by_role("heading", level=1)).to_contain_text("without minimum practice")
     page.get_by_role("button", name="Enrol a participant").click()
     expect(page.locator("#flash")).to_contain_text("Enrolled")
     row = page.locator("#participants tbody tr[data-code]").last
@@ -448,6 +450,10 @@ def test_live_monitor_has_one_trial_clock(served, browser):
       return ok && parseFloat(tel) > 0.5 ? tel : null;
     }"""
     first = float(page.wait_for_function(same, arg=[code], timeout=30_000).json_value()[:-2])
+    # the level the session's camera stream is sent at (server.live.streamrate)
+    expect(monitor.locator("[data-field=stream]")).to_contain_text(
+        re.compile(r"\d+ fps / quality \d+")
+    )
     later = (
         f"([code]) => {{ const v = ({same})([code]); return v && parseFloat(v) >= {first + 2.5}; }}"
     )
@@ -457,6 +463,8 @@ def test_live_monitor_has_one_trial_clock(served, browser):
         timeout=30_000,
     )
     shoot(page, "live")
+    monitor.locator("[data-field=stream]").scroll_into_view_if_needed()
+    shoot(page, "live-measures")
     page.set_viewport_size(NARROW)  # the monitor on a phone: nothing scrolls sideways
     monitor.scroll_into_view_if_needed()
     page.wait_for_function(same, arg=[code], timeout=30_000)

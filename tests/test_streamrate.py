@@ -11,7 +11,7 @@ from server.live.messages import Ack, Finish, Finished, Frame, Open, Start, Tele
 from server.live.streamrate import (
     HOLD_DOWN_S,
     INCREASE_AFTER_S,
-    OVERUSE_AGE_MS,
+    OVERUSE_QUEUE_MS,
     WARM_UP_FRAMES,
     StreamRate,
     StreamRecord,
@@ -26,9 +26,13 @@ def test_overuse_lowers_quality_first_then_the_frame_rate_down_to_the_floor():
     for _ in range(WARM_UP_FRAMES):
         rate.acked(10_000.0)  # the first frames wait for the hall: not judged
     assert not rate.update(10.0)
-    seen, t = [], 0.0
+    for _ in range(30):
+        rate.acked(8.0)  # the base age: render, send, draw
+    assert not rate.update(10.0)
+    seen, t = [], 10.0
     for _ in range(20):
-        rate.acked(3 * OVERUSE_AGE_MS)
+        for _ in range(5):
+            rate.acked(8.0 + 4 * OVERUSE_QUEUE_MS)  # frames queue up
         t += HOLD_DOWN_S / 4
         if rate.update(t):
             seen.append((rate.fps, rate.jpeg_quality, t))
@@ -40,13 +44,23 @@ def test_overuse_lowers_quality_first_then_the_frame_rate_down_to_the_floor():
 
 def test_normal_use_steps_back_up_one_level_after_a_while():
     rate = StreamRate(floor_fps=15.0)
-    for _ in range(WARM_UP_FRAMES + 1):
-        rate.acked(3 * OVERUSE_AGE_MS)
+    for _ in range(WARM_UP_FRAMES + 10):
+        rate.acked(5.0)
+    for _ in range(20):
+        rate.acked(5.0 + 4 * OVERUSE_QUEUE_MS)
     assert rate.update(1.0) and rate.jpeg_quality == 65
     for _ in range(100):
-        rate.acked(5.0)  # the age comes back down
+        rate.acked(5.0)  # the queue drains
     assert not rate.update(1.0 + INCREASE_AFTER_S / 2)  # too soon
     assert rate.update(1.0 + INCREASE_AFTER_S) and rate.jpeg_quality == 80
+
+
+def test_a_long_steady_round_trip_is_not_overuse():
+    rate = StreamRate()
+    for _ in range(200):
+        rate.acked(120.0)  # a participant far away: every frame 120 ms, none queued
+        rate.sent(0.0, blocked=False)
+    assert rate.queue_ms() == 0.0 and not rate.update(5.0)
 
 
 def test_a_full_window_counts_as_overuse_without_any_ack():

@@ -261,6 +261,15 @@ def readme(study_name: str, generated_at: datetime, counts: dict[str, int]) -> s
     for key, m in MEASURES.items():
         better = {True: "yes", False: "no (higher)", None: "neither"}[m.lower_is_better]
         lines.append(f"| {key} | {m.unit} | {m.meaning} | {better} |")
+    lines += [
+        "",
+        "Live trials also store two JSON objects (not measures): `realtime` {sim_s, wall_s,",
+        "realtime_factor}: how fast the world ran against the wall clock (below 1: slow",
+        "motion), and `stream` {frames, fps_mean, fps_min_1s, below_floor_s,",
+        "jpeg_quality_median, jpeg_quality_min, floor_fps}: the camera frames the page",
+        "acknowledged per running second and their JPEG quality (the stream adapts when the",
+        "server or the connection is short; events.csv has each `stream_level` change).",
+    ]
     return "\n".join(lines) + "\n"
 
 

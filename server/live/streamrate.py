@@ -7,9 +7,13 @@ queue up (their age grows) and the credit window fills (frames that were due can
 draft-ietf-rmcat-gcc-02, 2016: a delay-based detector; on overuse the sender rate decreases at
 once, under normal use it increases slowly). Here the rate is a `STREAM_LEVELS` step: first the
 JPEG quality goes down, then the frame rate, never below the study's `stream_floor_fps`.
-Overuse is a smoothed frame age (frame submitted -> acknowledged by the page) above
-`OVERUSE_AGE_MS`, or more than `OVERUSE_BLOCKED_SHARE` of the due frames blocked by a full
-window over the last second. After `INCREASE_AFTER_S` of normal use it steps back up.
+A frame's age runs from its submission to the render process to the page's acknowledgement.
+What counts is the queueing in it: the smoothed age above the base age, the smallest of the
+last `BASE_FRAMES` (as LEDBAT, RFC 6817, takes the base delay as a windowed minimum), so that a
+participant far away (a long but steady round trip) is not taken for an overloaded one.
+Overuse is a queueing delay above `OVERUSE_QUEUE_MS`, or more than `OVERUSE_BLOCKED_SHARE` of
+the due frames blocked by a full credit window over the last second. After
+`INCREASE_AFTER_S` of normal use (queueing under `NORMAL_QUEUE_MS`) it steps back up.
 
 The ticks are never slowed: the simulation keeps real time (the render process has its own
 core share), and only the frames adapt. What a trial got is kept (`summary`): the frames
@@ -48,21 +52,24 @@ STREAM_LEVELS: tuple[StreamLevel, ...] = (
 
 DEFAULT_FLOOR_FPS = 15.0
 """The frame-rate floor when a study states none (`stream_floor_fps`)."""
-OVERUSE_AGE_MS = 50.0
-"""Smoothed frame age above which the stream steps down (the frame budget at 30 fps is 33 ms)."""
-NORMAL_AGE_MS = 30.0
-"""Smoothed frame age under which the stream may step up again."""
+OVERUSE_QUEUE_MS = 25.0
+"""Queueing delay (smoothed age above the base age) above which the stream steps down (a frame
+lasts 33 ms at 30 fps)."""
+NORMAL_QUEUE_MS = 15.0
+"""Queueing delay under which the stream may step up again."""
+BASE_FRAMES = 300
+"""The base age is the smallest of the last this many acknowledged ages (10 s at 30 fps)."""
 OVERUSE_BLOCKED_SHARE = 0.25
 """Share of due frames blocked by a full credit window (last second) that counts as overuse."""
 WARM_UP_FRAMES = 5
 """A session's first acknowledged frames, which are not judged."""
-AGE_CAP_MS = 4 * OVERUSE_AGE_MS
+AGE_CAP_MS = 200.0
 """A frame's age counts at most this much in the smoothed age."""
 AGE_GAIN = 0.1
 """EWMA gain of the frame age per acknowledged frame (about the last 10 frames)."""
 HOLD_DOWN_S = 0.5
 """At least this long between two steps down (a step's effect shows within a few frames)."""
-INCREASE_AFTER_S = 2.0
+INCREASE_AFTER_S = 1.0
 """Normal use for this long since the last change before a step up."""
 BLOCKED_WINDOW_S = 1.0
 
@@ -86,9 +93,10 @@ class StreamRate:
         self._due: deque[tuple[float, bool]] = deque()
         self.changes = 0
         self._acks = 0
+        self._ages: deque[float] = deque(maxlen=BASE_FRAMES)
         self.last_change: dict[str, float] = {}
-        """The last change: the new `fps` and `jpeg_quality`, and the smoothed frame age and
-        blocked share that caused it."""
+        """The last change: the new `fps` and `jpeg_quality`, and the smoothed frame age, its
+        queueing part and the blocked share that caused it."""
 
     @property
     def level(self) -> StreamLevel:
@@ -119,15 +127,23 @@ class StreamRate:
     def acked(self, age_ms: float) -> None:
         """The page acknowledged a frame `age_ms` after it was submitted. The first
         WARM_UP_FRAMES do not count (they may wait seconds for their hall's render data to be
-        built), and an age counts up to AGE_CAP_MS, so that one late frame cannot hold the
-        level down for long."""
+        built), and an age counts up to AGE_CAP_MS above the base age, so that one late frame
+        cannot hold the level down for long."""
         self._acks += 1
         if self._acks <= WARM_UP_FRAMES:
             self._due.clear()  # nor do the frames blocked meanwhile
             return
-        age_ms = min(age_ms, AGE_CAP_MS)
+        self._ages.append(age_ms)
         a = self.age_ms
+        base = min(self._ages)
+        age_ms = min(age_ms, base + AGE_CAP_MS)
         self.age_ms = age_ms if a is None else a + AGE_GAIN * (age_ms - a)
+
+    def queue_ms(self) -> float | None:
+        """The queueing delay now: smoothed age above the base age (None before any)."""
+        if self.age_ms is None or not self._ages:
+            return None
+        return max(0.0, self.age_ms - min(self._ages))
 
     def blocked_share(self) -> float:
         if not self._due:
@@ -137,16 +153,16 @@ class StreamRate:
     def update(self, now_s: float) -> bool:
         """Step down on overuse, up after normal use; True when the level changed. Nothing
         is judged before the first frames after WARM_UP_FRAMES are acknowledged."""
-        if self.age_ms is None:
+        queue = self.queue_ms()
+        if queue is None:
             return False
-        age = self.age_ms
-        overuse = age > OVERUSE_AGE_MS or self.blocked_share() > OVERUSE_BLOCKED_SHARE
+        overuse = queue > OVERUSE_QUEUE_MS or self.blocked_share() > OVERUSE_BLOCKED_SHARE
         since = now_s - self._changed_s
         if overuse and since >= HOLD_DOWN_S and self.index < len(self.levels) - 1:
             self.index += 1
         elif (
             not overuse
-            and age < NORMAL_AGE_MS
+            and queue < NORMAL_QUEUE_MS
             and self.blocked_share() == 0.0
             and since >= INCREASE_AFTER_S
             and self.index > 0
@@ -158,7 +174,8 @@ class StreamRate:
         self.last_change = {
             "fps": self.fps,
             "jpeg_quality": self.jpeg_quality,
-            "frame_age_ms": round(age, 1),
+            "frame_age_ms": round(self.age_ms or 0.0, 1),
+            "queue_ms": round(queue, 1),
             "blocked_share": round(self.blocked_share(), 2),
         }
         self._due.clear()

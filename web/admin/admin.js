@@ -630,6 +630,23 @@ function realtimeCell(m) {
         : "Simulated seconds per wall-clock second while the trial ran.",
     },
     `${num(f, 2)}×`,
+    streamLine(m.stream),
+  );
+}
+
+// What the camera stream delivered while the trial ran (metrics.stream, server/live/streamrate.py).
+function streamLine(s) {
+  if (!s || s.fps_mean == null) return null;
+  const degraded = s.below_floor_s > 0 || s.jpeg_quality_min < 80;
+  return h(
+    "div",
+    {
+      class: degraded ? "stream warn" : "stream",
+      title:
+        `Frames the page acknowledged per running second: ${num(s.fps_mean, 1)} on average, ${num(s.fps_min_1s, 1)} in the worst second` +
+        ` (${num(s.below_floor_s, 0)} s below the study's floor of ${num(s.floor_fps, 0)} fps); JPEG quality median ${s.jpeg_quality_median}, lowest ${s.jpeg_quality_min}.`,
+    },
+    `${num(s.fps_mean, 0)} fps · q${s.jpeg_quality_median}`,
   );
 }
 
@@ -734,7 +751,7 @@ async function participantView(id) {
     h("div", { class: "toolbar" }, participantActions(p, refresh).slice(1)),
     table(
       "Trials (every attempt)",
-      ["Phase", "Trial", "Block", "Condition", "Layout · scenario", "Attempt", "Status", "Samples", ...METRIC_COLUMNS.map((c) => c[1]), "real time", "Actions"],
+      ["Phase", "Trial", "Block", "Condition", "Layout · scenario", "Attempt", "Status", "Samples", ...METRIC_COLUMNS.map((c) => c[1]), "real time · stream", "Actions"],
       trialRows,
       { id: "trials" },
     ),
