@@ -678,6 +678,8 @@ def test_point7_the_camera_shows_walking_directions_and_no_groups(tmp_path):
     from sim.state import DT_S
 
     cfg = short_study(min_drive_s=0.0)
+    # the stream never adapts: the page's frames are compared with the server's at quality 80
+    cfg.update(stream_floor_fps=30.0, stream_min_jpeg_quality=80)
     with ServerProcess(shards=1) as srv, sync_playwright() as p:
         token = enrol_in(srv, cfg, "ux-people")
         ex = srv.experimenter()

@@ -73,6 +73,17 @@ def test_a_full_window_counts_as_overuse_without_any_ack():
     assert rate.update(0.4) and rate.jpeg_quality < 80
 
 
+def test_a_study_can_hold_the_stream_at_full_rate_and_quality():
+    rate = StreamRate(floor_fps=30.0, min_quality=80)
+    assert [(lv.fps, lv.jpeg_quality) for lv in rate.levels] == [(30.0, 80)]
+    for _ in range(WARM_UP_FRAMES + 1):
+        rate.acked(5.0)
+    for _ in range(50):
+        rate.acked(500.0)
+        rate.sent(0.0, blocked=True)
+    assert not rate.update(10.0) and (rate.fps, rate.jpeg_quality) == (30.0, 80)
+
+
 def test_the_level_decides_which_frame_ticks_draw():
     rate = StreamRate(floor_fps=10.0)
     rate.index = [lv.fps for lv in rate.levels].index(20.0)

@@ -538,10 +538,10 @@ class Shard:
         if self._opening.get(sid) != trial.spec.uid:
             return
         del self._opening[sid]
-        floor = trial.spec.stream_floor_fps
+        floor, min_q = trial.spec.stream_floor_fps, trial.spec.stream_min_jpeg_quality
         rate = self._rates.get(sid)
-        if rate is None or rate.floor_fps != floor:
-            rate = self._rates[sid] = StreamRate(floor, self.config.jpeg_quality)
+        if rate is None or (rate.floor_fps, rate.min_quality) != (floor, min_q):
+            rate = self._rates[sid] = StreamRate(floor, self.config.jpeg_quality, min_q)
         slot = _Slot(sid, trial, rate=rate, record=StreamRecord(floor))
         for audience in ("viewer", "perceiver", "monitor", "device"):
             if self._audience.get((sid, audience), False):
@@ -589,9 +589,8 @@ class Shard:
         running = trial.status is TrialStatus.RUNNING
         slot.phase.follow(trial.cmd_seq, n, self.frame_every)  # the tick applies cmd_seq
         frame_tick = slot.phase.due(n, self.frame_every)
-        wanted = draw = False
+        draw = False
         if frame_tick and slot.viewer and slot.rate.due():
-            wanted = True
             draw = slot.in_flight < FRAME_WINDOW and not self._rendering_for("camera", slot)
             slot.rate.sent(now_s, blocked=not draw)
             if not draw:
@@ -622,7 +621,7 @@ class Shard:
             if frames is not None:
                 slot.map_seq += 1
                 self._submit(frames, slot, self._job(slot, "map", slot.map_seq))
-        if wanted:
+        if frame_tick and slot.viewer:  # telemetry at the full rate; only frames adapt
             tel = trial.telemetry(in_view=slot.perceiver)
             tel["realtime_factor"] = factor = slot.run_clock.live_factor(self.time_scale)
             tel["slow_motion"] = factor is not None and factor < SLOW_MOTION_FACTOR

@@ -77,14 +77,17 @@ BLOCKED_WINDOW_S = 1.0
 class StreamRate:
     """One session's stream level; `due()` on each frame tick says whether to draw one."""
 
-    def __init__(self, floor_fps: float = DEFAULT_FLOOR_FPS, max_quality: int = 80) -> None:
+    def __init__(
+        self, floor_fps: float = DEFAULT_FLOOR_FPS, max_quality: int = 80, min_quality: int = 0
+    ) -> None:
         top = STREAM_LEVELS[0]
         self.levels = tuple(
             StreamLevel(lv.fps, min(lv.jpeg_quality, max_quality))
             for lv in STREAM_LEVELS
-            if lv.fps >= floor_fps - 1e-9
+            if lv.fps >= floor_fps - 1e-9 and lv.jpeg_quality >= min_quality
         ) or (StreamLevel(top.fps, min(top.jpeg_quality, max_quality)),)
         self.floor_fps = floor_fps
+        self.min_quality = min_quality
         self.index = 0
         self.age_ms: float | None = None
         """Smoothed frame age (ms), None before the first acknowledged frame."""

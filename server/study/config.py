@@ -149,6 +149,9 @@ class StudyConfig(_Strict):
     """The lowest frame rate the camera stream may adapt down to when the server or the
     participant's connection cannot carry 30 fps (server.live.streamrate: the JPEG quality goes
     down first). Each trial's metrics record what it got (`stream`)."""
+    stream_min_jpeg_quality: int = Field(default=50, ge=50, le=80)
+    """The lowest JPEG quality the stream may adapt down to (80 with a `stream_floor_fps` of 30:
+    the stream never adapts, for a study that needs the same image throughout)."""
     tutorials: dict[str, Tutorial] = Field(default_factory=dict)
     """Per condition name, the card shown before its first trial; a condition without one gets
     a card made of its cues' CUE_TEXTS (`tutorial`)."""

@@ -529,6 +529,7 @@ def trial_spec(t: Trial, cfg: StudyConfig, reason: str | None = None) -> TrialSp
         goal_required=fam.goal_required if practice else False,
         realtime_floor=cfg.realtime_floor,
         stream_floor_fps=cfg.stream_floor_fps,
+        stream_min_jpeg_quality=cfg.stream_min_jpeg_quality,
     )
 
 

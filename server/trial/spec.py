@@ -40,6 +40,8 @@ class TrialSpec:
     machine keeps up again (None: it runs on, in slow motion, flagged for the analysis)."""
     stream_floor_fps: float = 15.0
     """The study's floor on the camera stream's frame rate (server.live.streamrate)."""
+    stream_min_jpeg_quality: int = 50
+    """The study's floor on the stream's JPEG quality (server.live.streamrate)."""
     attempt: int = 1
     reason: str | None = None
     """Why this attempt exists, in the participant's words (None for a first attempt): e.g.
