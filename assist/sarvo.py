@@ -16,6 +16,7 @@ decision (for w2 and the display hysteresis) and the group tracker; `reset` star
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -381,6 +382,25 @@ class Assistant:
         for row in da[1:]:
             cost += row
         return cost
+
+    def hold(self, decision: Decision, state: WorldState) -> Decision:
+        """`decision` held for one more tick (`AssistParams.decide_every_ticks`): the same
+        v_opt, tier, force and bars, with the paths drawn again from the robot's pose now, as
+        the cues of a decision are always drawn from where the robot is."""
+        p = self.params
+        r = state.robot
+        pose = (r.x_m, r.y_m, r.theta_rad)
+        op_path = operator_path(pose, decision.u_op, p.path_horizon_s, p.path_step_s)
+        same = decision.v_opt == decision.u_op
+        return replace(
+            decision,
+            operator_path=op_path,
+            guidance_path=(
+                op_path
+                if same
+                else guidance_path(pose, decision.v_opt, p.path_horizon_s, p.path_step_s)
+            ),
+        )
 
     def decide(
         self, state: WorldState, u_op: Command, goal_xy: tuple[float, float] | None = None

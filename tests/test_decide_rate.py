@@ -4,6 +4,7 @@ command is decided on at once; 1 decides every tick."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from assist.params import AssistParams, parse_params
@@ -32,9 +33,14 @@ def test_deciding_every_tick_decides_every_tick():
 def test_every_second_tick_holds_the_decision_while_the_command_repeats():
     ep, decisions = run(2, command_every=2)
     assert ep.decisions == 61  # at reset, then on each new command
-    for n in range(1, len(decisions), 2):  # the ticks that repeat the command
-        assert decisions[n] is decisions[n - 1]
-    assert all(decisions[n] is not decisions[n - 1] for n in range(2, len(decisions), 2))
+    for n in range(1, len(decisions), 2):  # the ticks that repeat the command: held
+        held, last = decisions[n], decisions[n - 1]
+        assert (held.v_opt, held.tier, held.force) == (last.v_opt, last.tier, last.force)
+        assert held.steering_bars == last.steering_bars
+    # a held decision's paths are drawn from where the robot is now
+    _, moving = run(2, command_every=2, ticks=3)
+    assert moving[1].v_opt == moving[0].v_opt
+    assert not np.allclose(moving[1].operator_path, moving[0].operator_path)
 
 
 def test_a_command_that_changes_every_tick_is_decided_every_tick():

@@ -185,7 +185,7 @@ class Episode:
             and state.tick - self._decided_tick < self.params.decide_every_ticks
             and held.u_op == self.assistant.clamp(u_op)
         ):
-            return held
+            return self.assistant.hold(held, state)
         self._decided_tick = state.tick
         self.decisions += 1
         t0 = time.perf_counter()
