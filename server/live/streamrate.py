@@ -94,7 +94,6 @@ class StreamRate:
         self._credit = 0.0
         self._changed_s = -math.inf
         self._due: deque[tuple[float, bool]] = deque()
-        self.changes = 0
         self._acks = 0
         self._ages: deque[float] = deque(maxlen=BASE_FRAMES)
         self.last_change: dict[str, float] = {}
@@ -159,14 +158,15 @@ class StreamRate:
         queue = self.queue_ms()
         if queue is None:
             return False
-        overuse = queue > OVERUSE_QUEUE_MS or self.blocked_share() > OVERUSE_BLOCKED_SHARE
+        blocked = self.blocked_share()
+        overuse = queue > OVERUSE_QUEUE_MS or blocked > OVERUSE_BLOCKED_SHARE
         since = now_s - self._changed_s
         if overuse and since >= HOLD_DOWN_S and self.index < len(self.levels) - 1:
             self.index += 1
         elif (
             not overuse
             and queue < NORMAL_QUEUE_MS
-            and self.blocked_share() == 0.0
+            and blocked == 0.0
             and since >= INCREASE_AFTER_S
             and self.index > 0
         ):
@@ -179,10 +179,9 @@ class StreamRate:
             "jpeg_quality": self.jpeg_quality,
             "frame_age_ms": round(self.age_ms or 0.0, 1),
             "queue_ms": round(queue, 1),
-            "blocked_share": round(self.blocked_share(), 2),
+            "blocked_share": round(blocked, 2),
         }
         self._due.clear()
-        self.changes += 1
         return True
 
 
@@ -194,7 +193,6 @@ class StreamRecord:
         self.frames = 0
         self.running_s = 0.0
         self._qualities: dict[int, int] = {}
-        self._window: deque[float] = deque()
         self.below_floor_s = 0.0
         self.fps_min_1s: float | None = None
         self._second_s = 0.0
