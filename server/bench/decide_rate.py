@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from server.analysis.stats import paired_bootstrap
-from server.pilot.evaluate import TrialJob, cohort, participant_trials, run_trial
+from server.pilot.evaluate import TrialJob, cohort, run_trial, trial_jobs
 
 MEASURES = (
     "robot_initiated_intimate_per_min",
@@ -45,9 +45,9 @@ MEASURES = (
 
 def _jobs(participants: int, seed: int, conditions: tuple[str, ...]) -> list[TrialJob]:
     return [
-        TrialJob(k, s.condition, s.layout, s.scenario, s.seed, traits, 300.0)
+        job
         for k, traits in enumerate(cohort(participants, seed))
-        for s in participant_trials(k, seed, conditions)
+        for job in trial_jobs(k, traits, seed, conditions, 300.0)
     ]
 
 

@@ -110,6 +110,23 @@ def participant_trials(participant: int, seed: int, conditions: tuple[str, ...])
     ]
 
 
+def trial_jobs(
+    participant: int,
+    traits: DriverTraits,
+    seed: int,
+    conditions: tuple[str, ...],
+    time_limit_s: float,
+    assistant: str = "default",
+) -> list[TrialJob]:
+    """One participant's testing trials of `conditions` as jobs (`participant_trials`)."""
+    return [
+        TrialJob(
+            participant, s.condition, s.layout, s.scenario, s.seed, traits, time_limit_s, assistant
+        )
+        for s in participant_trials(participant, seed, conditions)
+    ]
+
+
 def run_trial(job: TrialJob) -> dict[str, Any]:
     """One simulated trial; its per-trial metrics with the trial's identity. In an assisted
     condition the assistant decides every tick and the participant takes its cues
@@ -399,10 +416,7 @@ def run_evaluation(
             traits = traits.model_copy(
                 update={f"{cue}_compliance": compliance for cue in ("haptic", "path", "bars")}
             )
-        work += [
-            TrialJob(k, s.condition, s.layout, s.scenario, s.seed, traits, time_limit_s, assistant)
-            for s in participant_trials(k, seed, conditions)
-        ]
+        work += trial_jobs(k, traits, seed, conditions, time_limit_s, assistant)
     total = 2 * len(work)
     done = 0
     tick = progress or (lambda _d, _t: None)
